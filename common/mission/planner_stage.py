@@ -1,0 +1,172 @@
+"""The planner stage: high- and low-level planning of one mission (Sec. 7.1, 7.2.2).
+
+Inputs per control step: the pose, the tracked obstacles, the dynamic areas and the newly
+observed cells (all messages). Outputs: the goal, the path and the mission status. The stage
+holds the mission state on the planner side: what has been observed and what was discarded.
+
+Replanning (Sec. 7.2: "recomputes the initial trajectory ... when a new risky dynamic area is
+detected"): when a new dense area appears, when the goal changes, when there is no path, and at
+a steady period (`replan_period_s`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from common import messages as m
+from common.errors import PlanningError
+from common.mission.config import MissionConfig
+from common.mission.convert import area_views, pose_of, visible_obstacles
+from common.offline.plan import OfflinePlan
+from common.perception.visibility import ObservedMap
+from common.planning.fmm_path import plan_path
+from common.planning.high_level import GoalDecision
+from common.planning.strategies import StrategyConfig, WorldView, make_strategy
+
+
+@dataclass(frozen=True, eq=False)
+class PlannerOutput:
+    goal: m.Goal
+    path: m.Path
+    status: m.MissionStatus
+    discarded_flat: np.ndarray  # int64: cells discarded at this step (eq. 5 waits, tiny groups)
+
+
+class PlannerStage:
+    def __init__(self, plan: OfflinePlan, target: np.ndarray, cfg: MissionConfig, *, visibility_range_m: float):
+        self._plan = plan
+        self._cfg = cfg
+        self.observed = ObservedMap(plan.grid, target)
+        self._strategy = make_strategy(
+            cfg.strategy,
+            plan,
+            robot=cfg.robot,
+            cfg=StrategyConfig(visibility_range_m=visibility_range_m, safety_factor=cfg.safety_factor),
+        )
+        self._path_xy = np.zeros((0, 2))
+        self._goal: GoalDecision | None = None
+        self._last_plan_s = -np.inf
+        self._dense_ids: set[int] = set()
+        self._blocked_since_s: float | None = None
+        self._progress: deque[tuple[float, float, float, int]] = deque()  # (t, x, y, observed count)
+        self._state = "running"
+
+    @property
+    def strategy_name(self) -> str:
+        return self._strategy.name
+
+    def update(
+        self, pose_in: m.Pose, obstacles: m.Obstacles, areas_in: m.DynamicAreas, observed: m.ObservedDelta
+    ) -> PlannerOutput:
+        t0 = time.perf_counter()
+        now, step = pose_in.stamp_s, pose_in.step
+        self._apply_observed(observed)
+
+        areas = area_views(areas_in)
+        dense_ids = {a.area_id for a in areas if a.dense}
+        new_dense = bool(dense_ids - self._dense_ids)
+        self._dense_ids = dense_ids
+        obs_xy, obs_r = visible_obstacles(obstacles)
+        view = WorldView(
+            stamp_s=now,
+            step=step,
+            robot=pose_of(pose_in),
+            areas=areas,
+            obstacles_xy=obs_xy,
+            obstacle_radii_m=obs_r,
+            remaining=self.observed.remaining,
+        )
+
+        discarded = np.zeros(0, dtype=np.int64)
+        replanned = False
+        due = now - self._last_plan_s >= self._cfg.replan_period_s - 1e-9
+        if self._state == "running" and (due or new_dense or len(self._path_xy) == 0):
+            speed = self._strategy.velocity_map(view)
+            decision = self._strategy.goal(view, speed, force=new_dense)
+            if decision.discard_mask is not None and decision.discard_mask.any():
+                discarded = np.flatnonzero(decision.discard_mask & self.observed.remaining).astype(np.int64)
+                self.observed.discard(decision.discard_mask)
+            self._goal = decision
+            self._path_xy = self._low_level(speed, decision, view)
+            self._last_plan_s = now
+            replanned = True
+            self._update_end_state(decision, now)
+        self._track_progress(now, view)
+
+        planning_ms = (time.perf_counter() - t0) * 1e3 if replanned else 0.0
+        goal = self._goal
+        has_goal = goal is not None and goal.goal_xy is not None
+        goal_msg = m.Goal(
+            stamp_s=now,
+            step=step,
+            has_goal=bool(has_goal),
+            x_m=float(goal.goal_xy[0]) if has_goal else 0.0,
+            y_m=float(goal.goal_xy[1]) if has_goal else 0.0,
+            partition=int(goal.partition) if has_goal and goal.partition is not None else -1,
+            branch=np.asarray(goal.branch if goal is not None else (), dtype=np.int64),
+            reason=goal.reason if goal is not None else "none",
+            t_wait_s=float(goal.t_wait_s or 0.0) if goal is not None else 0.0,
+        )
+        path_msg = m.Path(
+            stamp_s=now,
+            step=step,
+            points_xy=np.ascontiguousarray(self._path_xy, dtype=np.float64).reshape(-1, 2),
+            replanned=replanned,
+            planning_ms=float(planning_ms),
+        )
+        status = m.MissionStatus(
+            stamp_s=now,
+            step=step,
+            state=self._state,
+            monitored_ratio=float(self.observed.monitored_ratio),
+            detail=f"goal={goal.reason if goal else 'none'} blocked={goal.blocked_cells if goal else 0}",
+        )
+        return PlannerOutput(goal_msg, path_msg, status, discarded)
+
+    # -- internals -----------------------------------------------------------------------
+    def _apply_observed(self, delta: m.ObservedDelta) -> None:
+        self.observed.mark_observed(delta.cells_flat)
+
+    def _low_level(self, speed: np.ndarray, decision: GoalDecision, view: WorldView) -> np.ndarray:
+        if decision.goal_xy is None:
+            return np.zeros((0, 2))
+        try:
+            path = plan_path(
+                speed, grid=self._plan.grid, goal_xy=np.asarray(decision.goal_xy), start_xy=view.robot.xy
+            )
+        except PlanningError:
+            return np.zeros((0, 2))
+        return np.asarray(path.points_xy, dtype=np.float64).reshape(-1, 2)
+
+    def _update_end_state(self, decision: GoalDecision, now: float) -> None:
+        if decision.reason == "complete":
+            self._state = "complete"
+        elif decision.reason == "none_reachable":
+            if self._blocked_since_s is None:
+                self._blocked_since_s = now
+            elif now - self._blocked_since_s >= self._cfg.blocked_wait_s:
+                self._state = "complete"
+        else:
+            self._blocked_since_s = None
+
+    def _track_progress(self, now: float, view: WorldView) -> None:
+        """Stuck: neither moved 0.3 m nor saw a new cell for `stuck_window_s` while a goal exists."""
+        count = int(self.observed.observed_count)
+        self._progress.append((now, view.robot.x_m, view.robot.y_m, count))
+        window = self._cfg.stuck_window_s
+        while len(self._progress) > 1 and now - self._progress[1][0] >= window:
+            self._progress.popleft()
+        t_old, x_old, y_old, c_old = self._progress[0]
+        waiting = self._goal is not None and self._goal.reason in ("waiting", "none_reachable")
+        if (
+            self._state == "running"
+            and not waiting
+            and now - t_old >= window
+            and np.hypot(view.robot.x_m - x_old, view.robot.y_m - y_old) < 0.3
+            and count == c_old
+        ):
+            self._state = "stuck"

@@ -1,0 +1,287 @@
+"""What the robot sees now (x_v) and what it has monitored so far.
+
+Paper: Sec. 5.1 ("all the visible positions from x_r are denoted as x_v", visibility
+range r_v) and the monitoring metric of Sec. 8.1.4 (ratio of observed to free space).
+The visible set is computed from the robot's own LaserScan only (never the simulator):
+a cell is in x_v when it is free in the static map, lies within r_v of the laser, within
+the scan's field of view, and not beyond the free range of the beams that cover its
+bearing -- so walls *and people* occlude what lies behind them.
+
+Per cell of the bounding box of radius r_v around the laser (vectorised):
+
+* bearing and distance from the laser;
+* fractional beam index f of the bearing; the free range is the *minimum* of the two
+  beams bracketing f (conservative at occluding edges), see ``LaserScan.free_ranges_m``;
+* visible  <=>  in FOV  and  d <= min(free_range + res/2, r_v)  and  M(x) = 1.
+  The half-cell slack lets the free cell right in front of a wall be seen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.errors import ConfigError
+from common.geometry import Pose2D
+from common.grid import GridMap
+from common.scan import LaserScan
+
+__all__ = ["ObservedMap", "VisibleRegion", "visible_region"]
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _slice_overlap(a: slice, b: slice) -> tuple[slice, slice] | None:
+    """Overlap of two absolute slices, as slices relative to a and to b (None if empty)."""
+    lo = max(a.start, b.start)
+    hi = min(a.stop, b.stop)
+    if hi <= lo:
+        return None
+    return slice(lo - a.start, hi - a.start), slice(lo - b.start, hi - b.start)
+
+
+@dataclass(frozen=True, eq=False)
+class VisibleRegion:
+    """The visible free cells x_v, stored as a bounding box of the grid and a mask in it.
+
+    ``rows``/``cols`` are absolute slices (step 1) into the grid; ``mask`` has shape
+    ``(rows.stop - rows.start, cols.stop - cols.start)``. ``grid`` (optional) is needed by
+    ``contains_xy`` for the world -> cell transform.
+    """
+
+    rows: slice
+    cols: slice
+    mask: np.ndarray  # bool [h, w] over the bbox
+    grid: GridMap | None = None  # the map the region lives in (for contains_xy)
+
+    def __post_init__(self) -> None:
+        rows = slice(int(self.rows.start or 0), int(self.rows.stop or 0))
+        cols = slice(int(self.cols.start or 0), int(self.cols.stop or 0))
+        mask = np.asarray(self.mask, dtype=bool)
+        if mask.shape != (max(rows.stop - rows.start, 0), max(cols.stop - cols.start, 0)):
+            raise ValueError(f"mask shape {mask.shape} does not match the bbox {rows}, {cols}")
+        mask.setflags(write=False)
+        object.__setattr__(self, "rows", rows)
+        object.__setattr__(self, "cols", cols)
+        object.__setattr__(self, "mask", mask)
+
+    @classmethod
+    def empty(cls, grid: GridMap | None = None) -> VisibleRegion:
+        """A region that sees nothing."""
+        return cls(slice(0, 0), slice(0, 0), np.zeros((0, 0), dtype=bool), grid)
+
+    @property
+    def count(self) -> int:
+        """Number of visible cells."""
+        return int(np.count_nonzero(self.mask))
+
+    def full(self, shape: tuple[int, int] | None = None) -> np.ndarray:
+        """The region as a bool [H, W] mask of the whole grid."""
+        if shape is None:
+            if self.grid is None:
+                raise ValueError("full() needs a shape when the region has no grid")
+            shape = self.grid.shape
+        out = np.zeros(shape, dtype=bool)
+        out[self.rows, self.cols] = self.mask
+        return out
+
+    def contains_cells(self, cells_rc: np.ndarray) -> np.ndarray:
+        """Bool [N]: is each (row, col) cell visible."""
+        rc = np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2)
+        r = rc[:, 0] - self.rows.start
+        c = rc[:, 1] - self.cols.start
+        h, w = self.mask.shape
+        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        out = np.zeros(rc.shape[0], dtype=bool)
+        out[inside] = self.mask[r[inside], c[inside]]
+        return out
+
+    def contains_xy(self, points_xy: np.ndarray) -> np.ndarray:
+        """Bool [N]: does each world point fall in a visible cell."""
+        if self.grid is None:
+            raise ValueError("contains_xy() needs the region's grid")
+        return self.contains_cells(self.grid.cells_from_points(points_xy))
+
+    def count_in(self, rows: slice, cols: slice, mask: np.ndarray) -> int:
+        """How many cells of another bbox mask (absolute slices) are visible."""
+        ro = _slice_overlap(self.rows, rows)
+        co = _slice_overlap(self.cols, cols)
+        if ro is None or co is None:
+            return 0
+        return int(np.count_nonzero(self.mask[ro[0], co[0]] & mask[ro[1], co[1]]))
+
+
+def _normalised_beams(scan: LaserScan, cap_m: float) -> tuple[float, float, np.ndarray]:
+    """(angle_min, increment > 0, free ranges) with the beams in increasing angle order."""
+    free = scan.free_ranges_m(cap_m)
+    a0 = float(scan.angle_min_rad)
+    inc = float(scan.angle_increment_rad)
+    if inc < 0:
+        a0 = a0 + inc * (scan.beam_count - 1)
+        inc = -inc
+        free = free[::-1]
+    return a0, inc, free
+
+
+def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: float) -> VisibleRegion:
+    """The free cells in line of sight of the laser within ``range_m`` (x_v of Sec. 5.1).
+
+    ``pose`` is the robot pose in the map frame; the laser pose is ``scan.laser_pose(pose)``.
+    """
+    if not (math.isfinite(range_m) and range_m > 0):
+        raise ConfigError(f"visibility range must be a positive number of metres, got {range_m!r}")
+    n = scan.beam_count
+    if n == 0 or scan.angle_increment_rad == 0:
+        return VisibleRegion.empty(grid)
+    lp = scan.laser_pose(pose)
+    res = grid.resolution_m
+    g = grid.grid_from_world(np.array([[lp.x_m, lp.y_m]]))[0]  # (col, row) continuous
+    r_cells = range_m / res
+    h, w = grid.shape
+    c0 = max(math.floor(g[0] - r_cells), 0)
+    c1 = min(math.ceil(g[0] + r_cells) + 1, w)
+    r0 = max(math.floor(g[1] - r_cells), 0)
+    r1 = min(math.ceil(g[1] + r_cells) + 1, h)
+    if c1 <= c0 or r1 <= r0:
+        return VisibleRegion.empty(grid)
+
+    # Offsets of the bbox cell centres from the laser, metres along the grid axes.
+    ex = ((np.arange(c0, c1, dtype=np.float32) + np.float32(0.5)) - np.float32(g[0])) * np.float32(res)
+    ey = ((np.arange(r0, r1, dtype=np.float32) + np.float32(0.5)) - np.float32(g[1])) * np.float32(res)
+    EX = ex[None, :]
+    EY = ey[:, None]
+    dist = np.sqrt(EX * EX + EY * EY)  # [h, w] float32
+
+    a0, inc, free = _normalised_beams(scan, range_m)
+    full_circle = inc * n >= _TWO_PI - 1e-9
+    # Bearings are measured from the centre of the sweep so that atan2's branch cut lies
+    # behind the laser (no float modulo needed): k = fractional beam index + 0.5, and the
+    # field of view is 0 <= k < n.
+    span = inc * n
+    centre_grid = lp.yaw_rad + a0 - 0.5 * inc + 0.5 * span - grid.origin_yaw_rad
+    cs, sn = np.float32(math.cos(centre_grid)), np.float32(math.sin(centre_grid))
+    RX = cs * EX + sn * EY
+    RY = cs * EY - sn * EX
+    k = np.arctan2(RY, RX)
+    k *= np.float32(1.0 / inc)
+    k += np.float32(0.5 * n)
+    lo = np.floor(k - np.float32(0.5)).astype(np.int32)  # beam at or before the bearing
+    # table[lo + 1] = min(beam lo, beam lo + 1) for lo in [-1, n]; wraps for a full circle.
+    idx = np.arange(-1, n + 1)
+    if full_circle:
+        table = np.minimum(free[idx % n], free[(idx + 1) % n])
+    else:
+        table = np.minimum(free[np.clip(idx, 0, n - 1)], free[np.clip(idx + 1, 0, n - 1)])
+    np.clip(lo, -1, n, out=lo)
+    lo += 1
+    limit = np.take(np.minimum(table + 0.5 * res, range_m).astype(np.float32), lo)
+    mask = (dist <= limit) & grid.free[r0:r1, c0:c1]
+    if not full_circle:
+        mask &= (k >= 0) & (k < np.float32(n))
+    return VisibleRegion(slice(r0, r1), slice(c0, c1), mask, grid)
+
+
+class ObservedMap:
+    """Cells monitored so far: the running union of x_v over the mission (Sec. 8.1.4).
+
+    ``target`` is the set of cells to monitor (e.g. ``monitor_target``: the free cells
+    reachable from the start). Cells the high-level planner gives up on (eq. (5) wait
+    expired) are ``discard``-ed; ``remaining`` = target & ~observed & ~discarded.
+    """
+
+    def __init__(self, grid: GridMap, target: np.ndarray) -> None:
+        target = np.asarray(target, dtype=bool)
+        if target.shape != grid.shape:
+            raise ValueError(f"target shape {target.shape} differs from the grid {grid.shape}")
+        self.grid = grid
+        self._target = target.copy()
+        self._target.setflags(write=False)
+        self._observed = np.zeros(grid.shape, dtype=bool)
+        self._discarded = np.zeros(grid.shape, dtype=bool)
+        self._n_target = int(np.count_nonzero(target))
+        self._n_observed_target = 0
+
+    @property
+    def target(self) -> np.ndarray:
+        return self._target
+
+    @property
+    def observed(self) -> np.ndarray:
+        """Bool [H, W] read-only view: cells of the target seen at least once."""
+        v = self._observed.view()
+        v.setflags(write=False)
+        return v
+
+    @property
+    def discarded(self) -> np.ndarray:
+        """Bool [H, W] read-only view: target cells given up (never observed at discard time)."""
+        v = self._discarded.view()
+        v.setflags(write=False)
+        return v
+
+    @property
+    def remaining(self) -> np.ndarray:
+        """Bool [H, W]: target cells still to monitor."""
+        return self._target & ~self._observed & ~self._discarded
+
+    @property
+    def target_count(self) -> int:
+        return self._n_target
+
+    @property
+    def observed_count(self) -> int:
+        return self._n_observed_target
+
+    @property
+    def monitored_ratio(self) -> float:
+        """Observed target cells / target cells (1.0 for an empty target)."""
+        return self._n_observed_target / self._n_target if self._n_target else 1.0
+
+    def update(self, region: VisibleRegion) -> int:
+        """Mark the region's cells observed; return the number of newly observed target cells."""
+        if region.mask.size == 0:
+            return 0
+        obs = self._observed[region.rows, region.cols]
+        new = region.mask & self._target[region.rows, region.cols] & ~obs
+        n_new = int(np.count_nonzero(new))
+        if n_new:
+            obs |= new
+            self._n_observed_target += n_new
+        return n_new
+
+    def update_cells(self, region: VisibleRegion) -> np.ndarray:
+        """Like `update`, but return the newly observed target cells as flat indices (int64)."""
+        if region.mask.size == 0:
+            return np.zeros(0, dtype=np.int64)
+        obs = self._observed[region.rows, region.cols]
+        new = region.mask & self._target[region.rows, region.cols] & ~obs
+        r, c = np.nonzero(new)
+        if r.size:
+            obs |= new
+            self._n_observed_target += int(r.size)
+        return np.ravel_multi_index((r + region.rows.start, c + region.cols.start), self.grid.shape).astype(np.int64)
+
+    def mark_observed(self, cells_flat: np.ndarray) -> int:
+        """Mark cells (flat indices) observed, e.g. from another process's delta; return the new count."""
+        idx = np.asarray(cells_flat, dtype=np.int64).ravel()
+        if idx.size == 0:
+            return 0
+        if idx.min() < 0 or idx.max() >= self._observed.size:
+            raise ValueError("observed cell index outside the grid")
+        flat_obs, flat_target = self._observed.reshape(-1), self._target.reshape(-1)
+        new = idx[flat_target[idx] & ~flat_obs[idx]]
+        new = np.unique(new)
+        flat_obs[new] = True
+        self._n_observed_target += int(new.size)
+        return int(new.size)
+
+    def discard(self, mask: np.ndarray) -> int:
+        """Give up the remaining target cells of ``mask`` (bool [H, W]); return how many."""
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != self._target.shape:
+            raise ValueError(f"discard mask shape {mask.shape} differs from the grid {self._target.shape}")
+        new = mask & self.remaining
+        self._discarded |= new
+        return int(np.count_nonzero(new))

@@ -1,0 +1,305 @@
+"""FMM paths of the low-level planner (paper Sec. 7.2.2, Fig. 14(b)).
+
+The wavefront is propagated from the goal over the velocity map F of eq. (6) (``velocity_map``) with
+scikit-fmm (``skfmm.travel_time``); the path is the descent of the resulting travel time T from the
+robot to the goal. Because F grows with the distance to the static obstacles, the descent keeps to
+the middle of free space and around dense dynamic areas.
+
+Descent: steps of ``step_cells`` along -grad T, the gradient bilinearly interpolated from central
+differences at the cell centres (a masked neighbour is left out: one-sided difference, so walls and
+obstacle discs do not distort the direction). A continuous step is kept only if it lands on an
+unmasked cell without cutting the corner of a masked one and lowers T; otherwise the step goes to the
+lowest of the 8 neighbours (no corner cutting either). T strictly decreases, and every non-source cell
+of an FMM solution has a lower neighbour, so the descent always ends at the source. The loop runs
+over path steps (sequential by nature), never over the cells of the map; it reads only a 4x4 patch
+of T per step.
+
+T's unit: with ``resolution_m`` the cell side, T = metres / F. F is not a speed in m/s (D_so + n + 1),
+so T is a planning cost, named ``_s`` by convention only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import skfmm
+
+from common.errors import GoalUnreachable, PlanningError, StartOccupied
+
+START_SEARCH_M = 1.0  # a masked start is moved to the nearest unmasked cell within this distance
+
+
+@dataclass(frozen=True, eq=False)
+class PathPlan:
+    points_xy: np.ndarray  # float64 [N, 2] world points, start to goal, about one per cell
+    cost_s: float  # T at the start (planning cost, see the module docstring)
+    travel_time: np.ma.MaskedArray  # T [H, W]; masked = impassable or not reached
+
+
+def travel_time(
+    speed: np.ndarray,
+    source_rc: np.ndarray | tuple[int, int],
+    *,
+    resolution_m: float,
+    narrow: float = 0.0,
+    order: int = 2,
+) -> np.ma.MaskedArray:
+    """T [H, W] from the source cell(s) with ``skfmm.travel_time`` over ``speed`` (F of eq. (6)).
+
+    ``phi`` is 1 everywhere and -1 on the source cells. Cells with zero speed, and cells that the
+    front cannot reach, come back masked. ``narrow`` is scikit-fmm's narrow band in travel-time units
+    (T's units): the front stops once T exceeds it and farther cells are masked; 0 = the whole map.
+    ``order`` is the FMM order: 2 (default) keeps straight paths within ~0.3 cell of the line, 1 drifts
+    ~0.7 cell on diagonals; their run times on a 1000x750 map are about the same.
+    Source cells with zero speed are dropped; if none is left, GoalUnreachable.
+    """
+    F = np.asarray(speed, dtype=np.float64)
+    if F.ndim != 2:
+        raise PlanningError(f"speed must be a 2-D array, got shape {F.shape}")
+    if not (math.isfinite(narrow) and narrow >= 0):
+        raise PlanningError(f"narrow must be a finite number >= 0, got {narrow!r}")
+    src = np.asarray(source_rc, dtype=np.intp).reshape(-1, 2)
+    h, w = F.shape
+    inside = (src[:, 0] >= 0) & (src[:, 0] < h) & (src[:, 1] >= 0) & (src[:, 1] < w)
+    src = src[inside]
+    src = src[F[src[:, 0], src[:, 1]] > 0]
+    if src.shape[0] == 0:
+        raise GoalUnreachable("the goal cell is outside the map or impassable (zero speed)")
+    phi = np.ones((h, w), dtype=np.float64)
+    phi[src[:, 0], src[:, 1]] = -1.0
+    blocked = ~(F > 0)
+    phi = np.ma.MaskedArray(phi, mask=blocked)
+    T = skfmm.travel_time(phi, np.where(blocked, 1.0, F), dx=float(resolution_m), order=order,
+                          narrow=float(narrow))
+    T = np.ma.MaskedArray(T, copy=False)
+    T.mask = np.ma.getmaskarray(T) | blocked
+    return T
+
+
+def travel_time_s(speed: np.ndarray, source_rc: Any, *, resolution_m: float, narrow_s: float | None = None,
+                  order: int = 2) -> np.ma.MaskedArray:
+    """Alias of `travel_time` with the name of docs/contracts.md (``narrow_s=None`` = whole map)."""
+    return travel_time(speed, source_rc, resolution_m=resolution_m, narrow=narrow_s or 0.0, order=order)
+
+
+# -- descent -------------------------------------------------------------------------------------
+
+def _patch(Td: np.ndarray, valid: np.ndarray, r0: int, c0: int) -> tuple[list, list]:
+    """4x4 patch of T and of validity starting at (r0, c0), padded with invalid outside the map."""
+    h, w = Td.shape
+    if r0 >= 0 and r0 + 4 <= h and c0 >= 0 and c0 + 4 <= w:
+        return Td[r0:r0 + 4, c0:c0 + 4].tolist(), valid[r0:r0 + 4, c0:c0 + 4].tolist()
+    t = np.zeros((4, 4))
+    v = np.zeros((4, 4), dtype=bool)
+    ra, rb, ca, cb = max(r0, 0), min(r0 + 4, h), max(c0, 0), min(c0 + 4, w)
+    if ra < rb and ca < cb:
+        t[ra - r0:rb - r0, ca - c0:cb - c0] = Td[ra:rb, ca:cb]
+        v[ra - r0:rb - r0, ca - c0:cb - c0] = valid[ra:rb, ca:cb]
+    return t.tolist(), v.tolist()
+
+
+def _eval(Td: np.ndarray, valid: np.ndarray, gx: float, gy: float) -> tuple[float, float, float] | None:
+    """Bilinear T and grad T (per cell) at grid point (gx=col, gy=row); None if no valid corner."""
+    u, v = gx - 0.5, gy - 0.5  # coordinates in cell-centre units
+    c_base, r_base = math.floor(u), math.floor(v)
+    fu, fv = u - c_base, v - r_base
+    t, ok = _patch(Td, valid, r_base - 1, c_base - 1)  # patch rows r_base-1 .. r_base+2
+    tw = tsum = gxs = gys = 0.0
+    for i, wr in ((1, 1.0 - fv), (2, fv)):
+        for j, wc in ((1, 1.0 - fu), (2, fu)):
+            wgt = wr * wc
+            if not ok[i][j] or wgt <= 0.0:
+                continue
+            tc = t[i][j]
+            left, right = ok[i][j - 1], ok[i][j + 1]
+            if left and right:
+                dc = 0.5 * (t[i][j + 1] - t[i][j - 1])
+            elif right:
+                dc = t[i][j + 1] - tc
+            elif left:
+                dc = tc - t[i][j - 1]
+            else:
+                dc = 0.0
+            down, up = ok[i - 1][j], ok[i + 1][j]
+            if down and up:
+                dr = 0.5 * (t[i + 1][j] - t[i - 1][j])
+            elif up:
+                dr = t[i + 1][j] - tc
+            elif down:
+                dr = tc - t[i - 1][j]
+            else:
+                dr = 0.0
+            tw += wgt
+            tsum += wgt * tc
+            gxs += wgt * dc
+            gys += wgt * dr
+    if tw <= 0.0:
+        return None
+    return tsum / tw, gxs / tw, gys / tw
+
+
+_NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 0), (0, 1), (1, -1), (1, 0), (1, 1))
+
+
+def _move_ok(valid: np.ndarray, ra: int, ca: int, rb: int, cb: int) -> bool:
+    """Cell b is valid and the segment from cell a to cell b cuts no masked corner."""
+    h, w = valid.shape
+    if not (0 <= rb < h and 0 <= cb < w and valid[rb, cb]):
+        return False
+    if ra != rb and ca != cb:
+        return bool(valid[ra, cb] and valid[rb, ca])
+    return True
+
+
+def _nearest_valid_start(
+    valid: np.ndarray, grid: Any, start_xy: np.ndarray, r: int, c: int
+) -> tuple[int, int]:
+    """The unmasked cell nearest to the start within START_SEARCH_M; (-1, -1) if none."""
+    h, w = valid.shape
+    k = math.ceil(START_SEARCH_M / grid.resolution_m) + 1
+    r0, r1, c0, c1 = max(r - k, 0), min(r + k + 1, h), max(c - k, 0), min(c + k + 1, w)
+    if r0 >= r1 or c0 >= c1:
+        return -1, -1
+    rr, cc = np.nonzero(valid[r0:r1, c0:c1])
+    if rr.size == 0:
+        return -1, -1
+    cells = np.stack([rr + r0, cc + c0], axis=1)
+    d = np.hypot(*(grid.points_from_cells(cells) - start_xy).T)
+    i = int(np.argmin(d))
+    if d[i] > START_SEARCH_M:
+        return -1, -1
+    return int(cells[i, 0]), int(cells[i, 1])
+
+
+def _resample(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Points at about ``spacing`` along the polyline, first and last kept exactly."""
+    if points.shape[0] < 2:
+        return points
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    total = s[-1]
+    if total <= 0:
+        return points[:1].copy()
+    n = max(math.ceil(total / spacing), 1)
+    si = np.linspace(0.0, total, n + 1)
+    keep = np.concatenate([[True], seg > 0])
+    s, pts = s[keep], points[keep]
+    return np.stack([np.interp(si, s, pts[:, 0]), np.interp(si, s, pts[:, 1])], axis=1)
+
+
+def descend_path(
+    T: np.ma.MaskedArray,
+    start_xy: np.ndarray | tuple[float, float],
+    *,
+    grid: Any,
+    step_cells: float = 0.5,
+    max_steps: int | None = None,
+    speed: np.ndarray | None = None,
+) -> np.ndarray:
+    """World points float64 [N, 2] from ``start_xy`` down T to the source (the goal), ~one per cell.
+
+    If the start cell is masked (the robot stands in an inflated obstacle disc, or just off C-space),
+    the descent starts at the nearest unmasked cell within 1 m and the true start is prepended.
+    If nothing is unmasked within 1 m: GoalUnreachable when ``speed`` says the start itself is
+    passable (the front just did not reach it: another component, or beyond the narrow band), or
+    when ``speed`` is not given; StartOccupied when the start has zero speed.
+    """
+    if not (math.isfinite(step_cells) and 0 < step_cells <= 1.0):
+        raise PlanningError(f"step_cells must be in (0, 1], got {step_cells!r}")
+    Td = np.ma.getdata(T).astype(np.float64, copy=False)
+    valid = ~np.ma.getmaskarray(T) & np.isfinite(Td)
+    h, w = Td.shape
+    start = np.asarray(start_xy, dtype=np.float64).reshape(2)
+    g = grid.grid_from_world(start[None])[0]
+    r, c = math.floor(g[1]), math.floor(g[0])
+    prefix: list[np.ndarray] = []
+    if not (0 <= r < h and 0 <= c < w and valid[r, c]):
+        rn, cn = _nearest_valid_start(valid, grid, start, r, c)
+        if rn < 0:
+            passable = speed is None or (0 <= r < h and 0 <= c < w and float(np.asarray(speed)[r, c]) > 0)
+            if passable and 0 <= r < h and 0 <= c < w:
+                raise GoalUnreachable("the goal cannot be reached from the robot's position")
+            raise StartOccupied("the robot stands on impassable cells with no passable cell within 1 m")
+        prefix.append(start)
+        r, c = rn, cn
+        g = np.array([c + 0.5, r + 0.5])
+    gx, gy = float(g[0]), float(g[1])
+    ev = _eval(Td, valid, gx, gy)
+    cur = ev[0] if ev is not None else float(Td[r, c])
+    if max_steps is None:
+        max_steps = int(8 * (h + w) / step_cells) + 100
+    pts = [(gx, gy)]
+    for _ in range(max_steps):
+        moved = False
+        if ev is not None:
+            _, dgx, dgy = ev
+            norm = math.hypot(dgx, dgy)
+            if norm > 0.0:
+                nx, ny = gx - step_cells * dgx / norm, gy - step_cells * dgy / norm
+                rn, cn = math.floor(ny), math.floor(nx)
+                if _move_ok(valid, r, c, rn, cn):
+                    ev_n = _eval(Td, valid, nx, ny)
+                    if ev_n is not None and ev_n[0] < cur:
+                        gx, gy, r, c, cur, ev = nx, ny, rn, cn, ev_n[0], ev_n
+                        moved = True
+        if not moved:  # discrete fallback: the lowest 8-neighbour (or own centre) below the current T
+            best, br, bc = cur, -1, -1
+            for dr, dc in _NEIGHBOURS:
+                rn, cn = r + dr, c + dc
+                if _move_ok(valid, r, c, rn, cn) and Td[rn, cn] < best:
+                    best, br, bc = float(Td[rn, cn]), rn, cn
+            if br < 0 and (gx, gy) != (c + 0.5, r + 0.5):
+                best = float(Td[r, c])  # cur is flat with the corners: retry from the own centre
+                for dr, dc in _NEIGHBOURS:
+                    rn, cn = r + dr, c + dc
+                    if _move_ok(valid, r, c, rn, cn) and Td[rn, cn] < best:
+                        best, br, bc = float(Td[rn, cn]), rn, cn
+            if br < 0:
+                break  # local minimum of T: the source
+            r, c, cur = br, bc, best
+            gx, gy = c + 0.5, r + 0.5
+            ev = _eval(Td, valid, gx, gy)
+        pts.append((gx, gy))
+    else:
+        raise PlanningError(f"path descent did not reach the goal within {max_steps} steps")
+    if (gx, gy) != (c + 0.5, r + 0.5):
+        pts.append((c + 0.5, r + 0.5))  # end on the source cell centre
+    world = grid.world_from_grid(np.asarray(pts, dtype=np.float64))
+    if prefix:
+        world = np.vstack([prefix[0][None], world])
+    else:
+        world[0] = start
+    return _resample(world, float(grid.resolution_m))
+
+
+def plan_path(
+    speed: np.ndarray,
+    *,
+    grid: Any,
+    goal_xy: np.ndarray | tuple[float, float],
+    start_xy: np.ndarray | tuple[float, float],
+    narrow: float = 0.0,
+    order: int = 2,
+) -> PathPlan:
+    """Travel time from the goal over ``speed`` and its descent from the start; ends at ``goal_xy``."""
+    goal = np.asarray(goal_xy, dtype=np.float64).reshape(2)
+    goal_rc = grid.cells_from_points(goal[None])[0]
+    T = travel_time(speed, goal_rc, resolution_m=float(grid.resolution_m), narrow=narrow, order=order)
+    pts = descend_path(T, start_xy, grid=grid, speed=speed)
+    end_rc = grid.cells_from_points(pts[-1:])[0]
+    if np.array_equal(end_rc, goal_rc):
+        pts[-1] = goal
+    else:
+        pts = np.vstack([pts, goal[None]])
+    start = np.asarray(start_xy, dtype=np.float64).reshape(2)
+    s_rc = grid.cells_from_points(start[None])[0]
+    h, w = grid.shape
+    if 0 <= s_rc[0] < h and 0 <= s_rc[1] < w and not np.ma.getmaskarray(T)[s_rc[0], s_rc[1]]:
+        cost = float(T[s_rc[0], s_rc[1]])
+    else:
+        rc = grid.cells_from_points(pts[1:2])[0] if pts.shape[0] > 1 else s_rc
+        cost = float(np.ma.getdata(T)[rc[0], rc[1]])
+    return PathPlan(points_xy=pts, cost_s=cost, travel_time=T)

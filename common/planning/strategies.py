@@ -1,0 +1,94 @@
+"""Planning strategies behind one interface and one registry (Sec. 8.1.3, 8.3).
+
+A strategy turns what the robot knows (`WorldView`) into a velocity map F (the speed of the
+FMM wavefront, 0 = impassable) and a goal. The low-level path is then always the FMM gradient
+descent on that F (Sec. 7.2.2), and the follower is chosen separately.
+
+- ``mada``: dynamic areas in the velocity map of eq. (6) + the high-level planner (Sec. 7).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from common.errors import ConfigError
+from common.geometry import Pose2D
+from common.offline.plan import OfflinePlan
+from common.planning.high_level import GoalDecision, HighLevelConfig, HighLevelPlanner
+from common.planning.velocity_map import VelocityMapConfig, velocity_map
+from common.robot import RobotConfig
+
+
+@dataclass(frozen=True, eq=False)
+class WorldView:
+    """Everything the planner knows at one step: only what a real robot would know."""
+
+    stamp_s: float  # time of the pose / scan, seconds
+    step: int  # control step index
+    robot: Pose2D  # robot pose (localisation)
+    areas: tuple  # AreaView per dynamic area (common.mission.convert)
+    obstacles_xy: np.ndarray  # (K, 2) visible dynamic obstacles x_do
+    obstacle_radii_m: np.ndarray  # (K,)
+    remaining: np.ndarray  # bool [H, W] target cells neither observed nor discarded
+
+
+@dataclass(frozen=True)
+class StrategyConfig:
+    visibility_range_m: float  # r_v, metres
+    safety_factor: float = 1.5  # safety distance in robot radii (Sec. 8.2.3)
+
+
+class Strategy(Protocol):
+    name: str
+
+    def velocity_map(self, view: WorldView) -> np.ndarray: ...
+
+    def goal(self, view: WorldView, speed: np.ndarray, *, force: bool) -> GoalDecision: ...
+
+
+class MadaStrategy:
+    """MADA: eq. (6) with the dynamic areas, and the high-level planner of Sec. 7.1."""
+
+    name = "mada"
+
+    def __init__(self, plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> None:
+        self._plan = plan
+        self._vm_cfg = VelocityMapConfig(safety_factor=cfg.safety_factor, robot_radius_m=robot.radius_m)
+        self._high = HighLevelPlanner(
+            plan, HighLevelConfig(visibility_range_m=cfg.visibility_range_m, v_max_mps=robot.v_max_mps)
+        )
+
+    def velocity_map(self, view: WorldView) -> np.ndarray:
+        return velocity_map(
+            self._plan,
+            areas=view.areas,
+            obstacles_xy=view.obstacles_xy,
+            obstacle_radii_m=view.obstacle_radii_m,
+            cfg=self._vm_cfg,
+        )
+
+    def goal(self, view: WorldView, speed: np.ndarray, *, force: bool) -> GoalDecision:
+        return self._high.plan_goal(
+            robot_xy=view.robot.xy, remaining=view.remaining, speed=speed, now_s=view.stamp_s, force=force
+        )
+
+
+StrategyFactory = Callable[..., Strategy]
+
+STRATEGIES: dict[str, StrategyFactory] = {
+    "mada": MadaStrategy,
+}
+
+
+def make_strategy(name: str, plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
+    """Build the strategy registered under ``name``; an unknown name is a ConfigError."""
+    try:
+        factory = STRATEGIES[name]
+    except KeyError:
+        choices = ", ".join(sorted(STRATEGIES))
+        raise ConfigError(f"unknown strategy {name!r}; choose one of: {choices}") from None
+    return factory(plan, robot=robot, cfg=cfg)

@@ -1,0 +1,88 @@
+"""Configuration of the simulated world (the truth side), paper Sec. 8.1.2.
+
+The defaults reproduce the paper's simulation set-up: a 360 deg laser, people as
+0.5 x 0.35 m rectangles, the four movement patterns with their time intervals
+(standing still 5-15 s, straight 5-20 s, turning left / right 1-3 s, equally
+likely), and a check of every manoeuvre against the static map one step ahead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from common.errors import ConfigError
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_count(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _positive(name: str, value: object) -> None:
+    if not (_is_number(value) and value > 0):  # type: ignore[operator]
+        raise ConfigError(f"sim.{name} must be a positive number, got {value!r}")
+
+
+def _interval(name: str, value: object) -> None:
+    ok = isinstance(value, tuple) and len(value) == 2 and all(_is_number(v) for v in value)
+    if not ok or not (0 < value[0] <= value[1]):  # type: ignore[index]
+        raise ConfigError(f"sim.{name} must be a (min, max) pair of seconds, 0 < min <= max, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    dt_s: float = 0.1  # simulation step, seconds
+    laser_beams: int = 720  # beams per sweep
+    laser_angle_min_rad: float = -math.pi  # angle of beam 0 in the laser frame, rad
+    laser_fov_rad: float = 2.0 * math.pi  # angular span of the sweep (increment = fov / beams), rad
+    laser_range_max_m: float = 30.0  # beyond this a beam reports "no return" (inf), metres
+    laser_range_min_m: float = 0.05  # readings below this are invalid (LaserScan semantics), metres
+    person_length_m: float = 0.5  # person rectangle side along its heading, metres
+    person_width_m: float = 0.35  # person rectangle side across its heading, metres
+    person_margin_m: float = 0.0  # clearance beyond its half diagonal a person keeps from walls, metres
+    still_s: tuple[float, float] = (5.0, 15.0)  # duration range of "stand still", seconds
+    straight_s: tuple[float, float] = (5.0, 20.0)  # duration range of "move straight", seconds
+    turn_left_s: tuple[float, float] = (1.0, 3.0)  # duration range of "turn left", seconds
+    turn_right_s: tuple[float, float] = (1.0, 3.0)  # duration range of "turn right", seconds
+    region_escape_prob: float = 0.1  # probability a region-leaving manoeuvre is accepted (unitless)
+    max_redraws: int = 10  # redraws of a rejected manoeuvre before standing still this step (count)
+    min_start_distance_m: float = 1.5  # people start at least this far from the robot start, metres
+
+    def __post_init__(self) -> None:
+        for name in ("dt_s", "laser_range_max_m", "laser_range_min_m", "person_length_m", "person_width_m",
+                     "laser_fov_rad"):
+            _positive(name, getattr(self, name))
+        if self.laser_fov_rad > 2.0 * math.pi + 1e-9:
+            raise ConfigError(f"sim.laser_fov_rad must be at most 2*pi, got {self.laser_fov_rad!r}")
+        if not _is_number(self.laser_angle_min_rad):
+            raise ConfigError(f"sim.laser_angle_min_rad must be finite, got {self.laser_angle_min_rad!r}")
+        if self.laser_range_min_m >= self.laser_range_max_m:
+            raise ConfigError("sim.laser_range_min_m must be smaller than sim.laser_range_max_m")
+        if not (_is_count(self.laser_beams) and self.laser_beams >= 1):
+            raise ConfigError(f"sim.laser_beams must be a positive integer, got {self.laser_beams!r}")
+        for name in ("still_s", "straight_s", "turn_left_s", "turn_right_s"):
+            value = getattr(self, name)
+            if isinstance(value, list):  # a TOML array
+                value = tuple(value)
+                object.__setattr__(self, name, value)
+            _interval(name, value)
+        p = self.region_escape_prob
+        if not (_is_number(p) and 0.0 <= p <= 1.0):
+            raise ConfigError(f"sim.region_escape_prob must be a probability in [0, 1], got {p!r}")
+        if not (_is_count(self.max_redraws) and self.max_redraws >= 0):
+            raise ConfigError(f"sim.max_redraws must be a non-negative integer, got {self.max_redraws!r}")
+        m = self.person_margin_m
+        if not (_is_number(m) and m >= 0):
+            raise ConfigError(f"sim.person_margin_m must be a non-negative number, got {m!r}")
+        d = self.min_start_distance_m
+        if not (_is_number(d) and d >= 0):
+            raise ConfigError(f"sim.min_start_distance_m must be a non-negative number, got {d!r}")
+
+    @property
+    def laser_increment_rad(self) -> float:
+        """Angle between consecutive beams."""
+        return self.laser_fov_rad / self.laser_beams

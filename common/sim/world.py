@@ -1,0 +1,142 @@
+"""The simulated world: the truth the planner never reads (paper Sec. 8.1).
+
+The paper ran its missions in Stage; ``Simulator`` plays that role in-process. One
+step of ``cfg.dt_s`` (default 0.1 s):
+
+1. the robot's command is clipped and rate-limited and its pose integrated along
+   the arc (``kinematics.py``);
+2. every person moves one step of its current manoeuvre, redrawn when the next
+   pose would hit a static obstacle or leave its region (``people.py``, Sec. 8.1.2).
+
+Nothing physical stops the robot: a collision is *reported* by ``collision()``
+("wall" before "person") and ``person_clearance_m()`` measures the social distance
+(Sec. 8.1.4), the mission runner decides what to do with them. ``scan()`` returns
+the laser sweep of the current state (``laser.py``), stamped with ``time_s``.
+
+All randomness comes from one ``numpy.random.Generator(PCG64(seed))``: the same
+seed gives bit-identical people trajectories and scans.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from common.errors import ScenarioError
+from common.geometry import Pose2D, wrap_angle_rad
+from common.grid import GridMap
+from common.robot import RobotConfig
+from common.scan import LaserScan
+from common.sim.collision import BlockedField, disc_hits_blocked, disc_rect_clearance_m, point_rect_distance_m
+from common.sim.config import SimConfig
+from common.sim.kinematics import integrate_arc, limit_command
+from common.sim.laser import LaserModel
+from common.sim.people import Crowd, person_speeds
+
+
+class Simulator:
+    """A differential-drive disc robot with a 360 deg laser among randomly moving people."""
+
+    def __init__(
+        self,
+        grid: GridMap,
+        *,
+        robot: RobotConfig,
+        start: Pose2D,
+        people_regions: Sequence[Polygon] = (),
+        n_people: int = 0,
+        speed: str = "slow",
+        seed: int,
+        cfg: SimConfig = SimConfig(),  # noqa: B008 - frozen, immutable default
+    ) -> None:
+        v_p, w_p = person_speeds(robot, speed)
+        if not all(math.isfinite(v) for v in (start.x_m, start.y_m, start.yaw_rad)):
+            raise ScenarioError(f"robot start {start} must be finite")
+        if not grid.is_free_point(start.xy):
+            where = f"({start.x_m:.3f}, {start.y_m:.3f})"
+            raise ScenarioError(f"robot start {where} is not on a free cell of map {grid.name!r}")
+        self.grid = grid
+        self.robot = robot
+        self.cfg = cfg
+        self.speed = speed
+        self._rng = np.random.Generator(np.random.PCG64(seed))
+        self._field = BlockedField.from_grid(grid)
+        self._laser = LaserModel(self._field, cfg)
+        self._x, self._y = float(start.x_m), float(start.y_m)
+        self._yaw = float(wrap_angle_rad(start.yaw_rad))
+        self._v, self._w = 0.0, 0.0
+        self._step = 0
+        self._crowd = Crowd(
+            self._field,
+            regions=people_regions,
+            n_people=n_people,
+            v_mps=v_p,
+            w_rps=w_p,
+            start_xy=start.xy,
+            cfg=cfg,
+            rng=self._rng,
+        )
+
+    # -- state ---------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self._step * self.cfg.dt_s
+
+    @property
+    def step_index(self) -> int:
+        return self._step
+
+    @property
+    def robot_pose(self) -> Pose2D:
+        return Pose2D(self._x, self._y, self._yaw)
+
+    @property
+    def robot_velocity(self) -> tuple[float, float]:
+        """(v_mps, w_rps) applied during the last step."""
+        return self._v, self._w
+
+    @property
+    def crowd(self) -> Crowd:
+        return self._crowd
+
+    def people(self) -> np.ndarray:
+        """float64 [N, 5]: (x, y, yaw, length, width) of every person (a copy)."""
+        return self._crowd.rects().copy()
+
+    # -- dynamics ------------------------------------------------------------
+    def step(self, v_cmd_mps: float, w_cmd_rps: float) -> None:
+        """Advance the world by ``cfg.dt_s`` with the robot commanded (v, w)."""
+        dt = self.cfg.dt_s
+        v, w = limit_command(
+            v_cmd_mps, w_cmd_rps, v_now_mps=self._v, w_now_rps=self._w, robot=self.robot, dt_s=dt
+        )
+        x, y, yaw = integrate_arc(self._x, self._y, self._yaw, v, w, dt)
+        self._x, self._y, self._yaw = float(x), float(y), float(yaw)
+        self._v, self._w = v, w
+        self._crowd.step(self._rng)
+        self._step += 1
+
+    # -- sensing and metrics -------------------------------------------------
+    def scan(self) -> LaserScan:
+        """The laser sweep of the current state, stamped ``time_s``."""
+        return self._laser.scan(self.robot_pose, self._crowd.rects(), self.time_s)
+
+    def collision(self) -> str | None:
+        """"wall" if the robot disc overlaps a blocked cell, else "person" if it overlaps a person."""
+        centre = np.array([self._x, self._y])
+        if disc_hits_blocked(self._field, centre, self.robot.radius_m):
+            return "wall"
+        rects = self._crowd.rects()
+        if rects.shape[0] and np.any(point_rect_distance_m(centre, rects) < self.robot.radius_m):
+            return "person"
+        return None
+
+    def person_clearance_m(self) -> float:
+        """Gap between the robot disc and the nearest person rectangle (0 touching, inf no people)."""
+        if self._crowd.count == 0:
+            return math.inf
+        gaps = disc_rect_clearance_m(np.array([self._x, self._y]), self.robot.radius_m, self._crowd.rects())
+        return float(gaps.min())

@@ -1,0 +1,5 @@
+"""`python -m services.follower`."""
+
+from services.follower.service import main
+
+raise SystemExit(main())

@@ -1,0 +1,122 @@
+"""`mada up`: the mission as four separate OS processes over Zenoh on loopback.
+
+The launcher runs a Zenoh router in its own process (listening on tcp/127.0.0.1:<port>, no
+multicast), starts the simulator, perception, planner and follower services connected to it,
+watches their liveliness tokens, waits for the simulator to finish the mission, then stops every
+process (SIGTERM, then SIGKILL after a grace period) and reports any service that died.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+from common.keys import Keys
+from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
+
+SERVICES = ("perception", "planner", "follower", "simulator")  # the simulator last: it waits for the others
+
+
+@dataclass
+class UpResult:
+    exit_code: int
+    summary: dict | None
+    died: list[str]  # services that exited with an error before the mission ended
+    mission_id: str
+    recordings: Path
+
+
+def mission_argv(args: argparse.Namespace) -> list[str]:
+    """The mission options of `mada up`, forwarded to the simulator."""
+    out = ["--map", args.map, "--strategy", args.strategy, "--follower", args.follower,
+           "--obstacle-speed", args.obstacle_speed, "--seed", str(args.seed), "--max-time", str(args.max_time),
+           "--o-th", str(args.o_th), "--safety-factor", str(args.safety_factor),
+           "--memory-mode", args.memory_mode, "--projection", str(args.projection)]
+    if args.obstacles is not None:
+        out += ["--obstacles", str(args.obstacles)]
+    if args.visibility is not None:
+        out += ["--visibility", str(args.visibility)]
+    if args.start is not None:
+        out += ["--start", args.start]
+    return out
+
+
+def run_up(args: argparse.Namespace) -> UpResult:
+    mission_id = uuid.uuid4().hex[:12]
+    port = free_tcp_port()
+    endpoint = loopback_endpoint(port)
+    robot = args.robot
+    common = ["--robot", robot, "--connect", endpoint, "--recordings", str(args.recordings)]
+    if args.no_rrd:
+        common.append("--no-rrd")
+    procs: dict[str, subprocess.Popen] = {}
+    died: list[str] = []
+    lost: list[str] = []
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    router_cfg = ZenohConfig(mode="router", listen=(endpoint,))
+    with Node("launcher", Keys(robot), router_cfg) as node:
+        watch = node.watch_liveliness()
+        for name in SERVICES:
+            argv = [sys.executable, "-m", f"services.{name}", *common]
+            if name == "simulator":
+                argv += [*mission_argv(args), "--mission-id", mission_id, "--out", str(args.out)]
+            procs[name] = subprocess.Popen(argv, env=env)
+        print(f"mada up: mission {mission_id} on {endpoint}; services {', '.join(SERVICES)}", flush=True)
+        sim = procs["simulator"]
+        seen_alive: set[str] = set()
+        deadline = time.monotonic() + args.timeout
+        while sim.poll() is None and time.monotonic() < deadline:
+            alive = watch.alive
+            seen_alive |= set(alive) & set(SERVICES)
+            for name, p in procs.items():
+                if name != "simulator" and p.poll() is not None and p.returncode != 0 and name not in died:
+                    died.append(name)
+                    print(f"mada up: service {name} died (exit {p.returncode})", file=sys.stderr, flush=True)
+            for name in sorted(seen_alive - set(alive) - set(lost)):
+                lost.append(name)
+                print(f"mada up: service {name} lost its liveliness token", file=sys.stderr, flush=True)
+            watch.wait_for(lambda a, ref=frozenset(alive): a != ref, timeout_s=0.2)
+        if sim.poll() is None:
+            print(f"mada up: the mission did not end within {args.timeout:.0f} s; stopping", file=sys.stderr)
+        _stop_all(procs)
+        for name, p in procs.items():
+            if name == "simulator" and p.returncode not in (0, None) and name not in died:
+                died.append(name)
+    summary_path = args.out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() and sim.returncode == 0 else None
+    code = 0 if summary is not None and not died else 1
+    return UpResult(code, summary, died, mission_id, args.recordings / mission_id)
+
+
+def _stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 10.0) -> None:
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for p in procs.values():
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def run_up_command(args: argparse.Namespace) -> int:
+    from services.cli import print_summary
+
+    result = run_up(args)
+    if result.summary is not None:
+        print_summary(result.summary, out=args.out)
+        print(f"recordings: {result.recordings}/*.rrd  (open with: rerun {result.recordings}/*.rrd)")
+    if result.died:
+        print(f"mada up: services that died: {', '.join(result.died)}", file=sys.stderr)
+    return result.exit_code
+

@@ -1,0 +1,65 @@
+"""Joining the inputs of one control step from several keys (lockstep mode).
+
+Every message carries the simulator's step k. A service in lockstep processes step k once it
+holds the step-k message of each of its inputs, in order, never skipping a step it has all the
+inputs of. A step it has already processed that arrives again (the simulator resends a step
+whose answer did not come back in time) is reported as a duplicate so the service can resend
+its cached answer: the exchange is idempotent.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from services.runtime import Queue
+
+
+@dataclass(frozen=True)
+class Joined:
+    step: int
+    msgs: dict[str, Any]
+    duplicate: bool  # this step was processed before: resend the cached answer
+
+
+class StepJoiner:
+    def __init__(self, queues: dict[str, Queue], *, keep_steps: int = 64) -> None:
+        self._queues = queues
+        self._buf: dict[str, dict[int, Any]] = {name: {} for name in queues}
+        self._last_done = -1
+        self._keep = keep_steps
+
+    @property
+    def last_step(self) -> int:
+        return self._last_done
+
+    def _drain(self) -> None:
+        for name, q in self._queues.items():
+            for msg in q.drain():
+                self._buf[name][int(msg.step)] = msg
+
+    def next(self, timeout_s: float, *, stop=None) -> Joined | None:
+        """The next complete step, or None after ``timeout_s`` (or once ``stop`` is set)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._drain()
+            common = set.intersection(*(set(b) for b in self._buf.values()))
+            if common:
+                k = min(common)
+                msgs = {name: b.pop(k) for name, b in self._buf.items()}
+                duplicate = k <= self._last_done
+                if not duplicate:
+                    self._last_done = k
+                    for b in self._buf.values():  # inputs of older steps can never complete now
+                        for old in [s for s in b if s < k - self._keep]:
+                            del b[old]
+                return Joined(k, msgs, duplicate)
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or (stop is not None and stop.is_set()):
+                return None
+            # block on the input that is behind: empty first, else the one with the oldest newest step
+            name = min(self._buf, key=lambda n: max(self._buf[n], default=-1))
+            msg = self._queues[name].take(timeout_s=min(remaining, 0.05))  # a condition wait, not a sleep
+            if msg is not None:
+                self._buf[name][int(msg.step)] = msg

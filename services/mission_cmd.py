@@ -1,0 +1,81 @@
+"""`mada mission` and `mada offline`: the in-process commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from common.mission.runner import MissionResult, run_mission
+
+
+def write_outputs(result: MissionResult, out: Path) -> None:
+    """summary.json and summary.png of a finished mission (the .rrd is written while it runs)."""
+    from services.viz.figures import mission_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
+    write_trajectory(result.trajectory, out / "trajectory.csv")
+    per, planner = result.perception, result.planner
+    tracks = [t.trajectory_xy for t in per.tracks if len(t.trajectory_xy)]
+    s = result.summary
+    mission_figure(
+        result.setup.plan,
+        out / "summary.png",
+        target=result.setup.target,
+        observed=planner.observed.observed,
+        discarded=planner.observed.discarded,
+        trajectory_xy=result.trajectory[:, 1:3],
+        area_polygons=[np.asarray(a.polygon.exterior.coords) for a in per.areas],
+        area_dense=[bool(a.dense) for a in per.areas],
+        track_points_xy=np.vstack(tracks) if tracks else np.zeros((0, 2)),
+        title=(
+            f"{s['map']} · {s['strategy']} · {s['obstacles']} {s['obstacle_speed']} people · seed {s['seed']}\n"
+            f"{s['end_reason']} · monitored {100 * s['monitored_ratio']:.1f} % · path {s['path_length_m']:.1f} m"
+            f" · {s['mission_time_s']:.0f} s"
+        ),
+    )
+
+
+def write_trajectory(trajectory: np.ndarray, path: Path) -> None:
+    """The robot's trajectory, one row per control step: t_s, x_m, y_m, yaw_rad (full precision)."""
+    np.savetxt(path, trajectory, delimiter=",", header="t_s,x_m,y_m,yaw_rad", comments="", fmt="%.17g")
+
+
+def run_mission_command(args: argparse.Namespace) -> int:
+    from services.cli import mission_config_from_args, print_summary
+
+    cfg = mission_config_from_args(args)
+    observers = ()
+    if not args.no_rrd or args.connect:
+        from services.viz.mission_observer import RerunMissionObserver
+
+        observers = (RerunMissionObserver(None if args.connect else args.out / "mission.rrd", connect=args.connect),)
+    result = run_mission(cfg, observers=observers)
+    write_outputs(result, args.out)
+    if args.quiet:
+        print(args.out / "summary.json")
+    else:
+        print_summary(result.summary, out=args.out)
+    return 0
+
+
+def run_offline_command(args: argparse.Namespace) -> int:
+    from common.maps.scenario import load_scenario
+    from common.offline.plan import OfflineConfig, build_offline_plan, plan_to_json
+    from common.robot import RobotConfig
+    from services.viz.figures import offline_figure
+
+    scenario = load_scenario(args.map)
+    plan = build_offline_plan(scenario.grid, robot=RobotConfig(), cfg=OfflineConfig())
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "offline.json").write_text(json.dumps(plan_to_json(plan), indent=1) + "\n")
+    offline_figure(plan, args.out / "offline.png")
+    n = int(plan.partitions.points_xy.shape[0])
+    print(
+        f"{scenario.name}: {n} partitions, {len(plan.graph.edges)} edges, "
+        f"offline {plan.timings_s.get('total', float('nan')):.2f} s; wrote {args.out}/offline.png and offline.json"
+    )
+    return 0

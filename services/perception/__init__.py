@@ -1,0 +1,1 @@
+"""The perception service: scan + pose -> tracked obstacles, dynamic areas, observed cells (Sec. 7.2.1)."""

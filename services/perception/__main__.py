@@ -1,0 +1,5 @@
+"""`python -m services.perception`."""
+
+from services.perception.service import main
+
+raise SystemExit(main())

@@ -1,0 +1,5 @@
+"""`python -m services.planner`."""
+
+from services.planner.service import main
+
+raise SystemExit(main())

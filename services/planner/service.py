@@ -1,0 +1,76 @@
+"""The planner service: wraps `common.mission.planner_stage.PlannerStage` (Sec. 7.1, 7.2.2).
+
+Reads pose, obstacles, dynamic areas and observed cells of step k; publishes goal_k, path_k and
+mission_status_k. Logs the partitions, the graph, the goal, the path and the planning time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+from collections.abc import Sequence
+
+from common import messages as m
+from common.mission.planner_stage import PlannerOutput, PlannerStage
+from services.lockstep import StepJoiner
+from services.runtime import Node
+from services.service_base import fetch_setup, open_service_recording, service_main
+
+NAME = "planner"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    del p  # no options of its own
+
+
+def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
+    keys = node.keys
+    net = fetch_setup(node, args.startup_timeout)
+    setup = net.setup
+    stage = PlannerStage(setup.plan, setup.target, setup.cfg, visibility_range_m=setup.visibility_range_m)
+    pub_goal = node.publisher(keys.goal, msg_type=m.Goal)
+    pub_path = node.publisher(keys.path, msg_type=m.Path)
+    pub_status = node.publisher(keys.mission_status, msg_type=m.MissionStatus)
+    joiner = StepJoiner({
+        "pose": node.queue(keys.pose, m.Pose, maxlen=256),
+        "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
+        "areas": node.queue(keys.dynamic_areas, m.DynamicAreas, maxlen=256),
+        "observed": node.queue(keys.observed, m.ObservedDelta, maxlen=256),
+    })
+    end = node.latest(keys.sim_status, m.MissionStatus, history=True)
+
+    log = None
+    rec = open_service_recording(args, net.mission_id, NAME)
+    if rec is not None:
+        from services.viz.rerun_log import MissionLogger
+
+        log = MissionLogger(rec, setup.scenario.grid)
+        log.log_map(setup.plan)
+    cache: dict[int, PlannerOutput] = {}
+
+    while not stop.is_set() and end.peek() is None:
+        joined = joiner.next(0.25, stop=stop)
+        if joined is None:
+            continue
+        k, msgs = joined.step, joined.msgs
+        if joined.duplicate:
+            out = cache.get(k)
+        else:
+            out = stage.update(msgs["pose"], msgs["obstacles"], msgs["areas"], msgs["observed"])
+            cache[k] = out
+            cache.pop(k - 8, None)
+            if log is not None:
+                log.set_time(k, out.status.stamp_s)
+                log.log_planner(out.goal, out.path, out.status)
+        if out is None:
+            continue
+        pub_goal.put(out.goal)
+        pub_path.put(out.path)
+        pub_status.put(out.status)
+    if rec is not None:
+        rec.flush()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return service_main(NAME, argv, configure, run)

@@ -1,0 +1,134 @@
+"""What every service process shares: its options, the mission set-up over the network, Rerun.
+
+Options can also come from environment variables (for docker compose): ``MADA_ROBOT``,
+``MADA_ZENOH_MODE``, ``MADA_LISTEN``, ``MADA_CONNECT`` (comma-separated endpoints),
+``MADA_ZENOH_CONFIG``, ``MADA_RECORDINGS``, ``MADA_VIEWER``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from common import messages as m
+from common.errors import UserInputError
+from common.grid import GridMap
+from common.keys import Keys
+from common.mission.config import MissionConfig
+from common.mission.setup import MissionSetup, setup_from_grid
+from services.runtime import Node, ZenohConfig, install_signal_handlers
+
+EXIT_USAGE = 2
+
+
+class ServiceParser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(EXIT_USAGE)
+
+
+def _env_list(name: str) -> list[str]:
+    value = os.environ.get(name, "")
+    return [v.strip() for v in value.split(",") if v.strip()]
+
+
+def add_service_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", default=os.environ.get("MADA_ROBOT", "robot"), help="robot namespace of the keys")
+    p.add_argument("--zenoh-mode", default=os.environ.get("MADA_ZENOH_MODE", "peer"),
+                   choices=("peer", "client", "router"))
+    p.add_argument("--listen", action="append", default=_env_list("MADA_LISTEN"), help="zenoh endpoint to listen on")
+    p.add_argument("--connect", action="append", default=_env_list("MADA_CONNECT"), help="zenoh endpoint to connect to")
+    p.add_argument("--zenoh-config", default=os.environ.get("MADA_ZENOH_CONFIG"), help="zenoh JSON5 config file")
+    p.add_argument("--recordings", type=Path, default=Path(os.environ.get("MADA_RECORDINGS", "recordings")),
+                   help="folder of the Rerun recordings (<folder>/<mission_id>/<service>.rrd)")
+    p.add_argument("--no-rrd", action="store_true", help="do not write a recording")
+    p.add_argument("--viewer", default=os.environ.get("MADA_VIEWER"),
+                   help="stream to a running Rerun viewer at this gRPC URL instead of a file")
+    p.add_argument("--startup-timeout", type=float, default=120.0, help="seconds to wait for the mission set-up")
+    p.add_argument("--step-timeout", type=float, default=60.0, help="seconds to wait for one step's inputs")
+
+
+def zenoh_config_from_args(args: argparse.Namespace) -> ZenohConfig:
+    return ZenohConfig(
+        mode=args.zenoh_mode,
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        config_file=args.zenoh_config,
+    )
+
+
+# -- the map on the wire --------------------------------------------------------------------
+def map_msg(grid: GridMap) -> m.MapMsg:
+    return m.MapMsg.from_masks(
+        grid.name, grid.resolution_m, grid.origin_xy_m, grid.origin_yaw_rad, grid.free, grid.occupied
+    )
+
+
+def grid_of(msg: m.MapMsg) -> GridMap:
+    return GridMap(
+        name=msg.name,
+        free=msg.free_mask(),
+        occupied=msg.occupied_mask(),
+        resolution_m=msg.resolution_m,
+        origin_xy_m=(msg.origin_x_m, msg.origin_y_m),
+        origin_yaw_rad=msg.origin_yaw_rad,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class NetworkSetup:
+    mission_id: str
+    setup: MissionSetup
+
+
+def fetch_setup(node: Node, timeout_s: float) -> NetworkSetup:
+    """Ask the simulator (or bridge) for the mission config and the map; build the same set-up."""
+    keys = node.keys
+    cfg_msg = node.get(keys.mission_config, m.MissionConfigMsg, timeout_s=timeout_s)
+    if cfg_msg is None:
+        raise UserInputError(f"no mission configuration on {keys.mission_config} within {timeout_s:.0f} s")
+    map_in = node.get(keys.map, m.MapMsg, timeout_s=timeout_s)
+    if map_in is None:
+        raise UserInputError(f"no map on {keys.map} within {timeout_s:.0f} s")
+    cfg = MissionConfig.from_json(cfg_msg.config_json)
+    return NetworkSetup(cfg_msg.mission_id, setup_from_grid(cfg, grid_of(map_in)))
+
+
+def open_service_recording(args: argparse.Namespace, mission_id: str, service: str):
+    """The service's Rerun recording (file or viewer), or None with --no-rrd."""
+    if args.no_rrd and not args.viewer:
+        return None
+    from services.viz.rerun_log import open_recording
+
+    out_dir = None if args.viewer else args.recordings / mission_id
+    return open_recording(mission_id, service=service, out_dir=out_dir, connect=args.viewer)
+
+
+def service_main(
+    name: str,
+    argv: Sequence[str] | None,
+    configure: Callable[[argparse.ArgumentParser], None],
+    run: Callable[[argparse.Namespace, Node, threading.Event], int],
+) -> int:
+    """Parse options, open the node, run; user errors are one line and exit code 2."""
+    parser = ServiceParser(prog=f"mada-{name}", description=f"the mada {name} service")
+    add_service_options(parser)
+    configure(parser)
+    args = parser.parse_args(argv)
+    stop = threading.Event()
+    restore = install_signal_handlers(stop)
+    try:
+        with Node(name, Keys(args.robot), zenoh_config_from_args(args)) as node:
+            return run(args, node, stop)
+    except UserInputError as exc:
+        sys.stderr.write(f"mada-{name}: error: {exc}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        restore()

@@ -1,0 +1,1 @@
+"""The simulator service: the simulated robot's sensor bridge (truth side) and the lockstep clock."""

@@ -1,0 +1,144 @@
+"""The simulator service: owns the mission (config, map, truth) and drives the lockstep clock.
+
+Step k: publish clock_k, pose_k, scan_k; wait for cmd_vel_k (follower) and mission_status_k
+(planner); apply the command; check collision / time limit / planner status. A step whose
+answers do not come back within `--resend` seconds is published again (every stage answers a
+repeated step from its cache), so a lost sample never stalls the mission. At the end it writes
+`summary.json` and `trajectory.csv` exactly as `mada mission` does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+import uuid
+from collections.abc import Sequence
+
+from common import messages as m
+from common.errors import UserInputError
+from common.mission.setup import resolve_config, setup_from_grid
+from common.mission.sim_side import SimulationSide
+from common.mission.summary import build_summary
+from services.lockstep import StepJoiner
+from services.runtime import Node
+from services.service_base import map_msg, open_service_recording, service_main
+
+NAME = "simulator"
+PLANNING_SIDE = ("perception", "planner", "follower")
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    from pathlib import Path
+
+    from services.cli import add_mission_options
+
+    add_mission_options(p)
+    p.add_argument("--mission-id", default=None, help="mission id shared by every process (default: random)")
+    p.add_argument("--out", type=Path, default=Path("out/up"), help="folder of summary.json and trajectory.csv")
+    p.add_argument("--wait-for", default=",".join(PLANNING_SIDE),
+                   help="services that must be alive before the first step (comma-separated)")
+    p.add_argument("--resend", type=float, default=2.0, help="seconds before a step is published again")
+
+
+def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
+    from services.cli import mission_config_from_args
+    from services.mission_cmd import write_trajectory
+
+    keys = node.keys
+    resolved, scenario = resolve_config(mission_config_from_args(args))
+    setup = setup_from_grid(resolved, scenario.grid, scenario=scenario)
+    mission_id = args.mission_id or uuid.uuid4().hex[:12]
+    cfg_msg = m.MissionConfigMsg(mission_id=mission_id, config_json=resolved.to_json())
+    the_map = map_msg(scenario.grid)
+    node.queryable(keys.mission_config, lambda: cfg_msg)
+    node.queryable(keys.map, lambda: the_map)
+    pub_clock = node.publisher(keys.clock, msg_type=m.Clock)
+    pub_pose = node.publisher(keys.pose, msg_type=m.Pose)
+    pub_scan = node.publisher(keys.scan, msg_type=m.Scan)
+    pub_end = node.publisher(keys.sim_status, msg_type=m.MissionStatus, history=1)
+    cmd_q = node.queue(keys.cmd_vel, m.CmdVel, maxlen=256)
+    status_q = node.queue(keys.mission_status, m.MissionStatus, maxlen=256)
+    path_q = node.queue(keys.path, m.Path, maxlen=256)
+    joiner = StepJoiner({"cmd": cmd_q, "status": status_q})
+
+    log = None
+    rec = open_service_recording(args, mission_id, NAME)
+    if rec is not None:
+        from services.viz.rerun_log import MissionLogger
+
+        log = MissionLogger(rec, scenario.grid)
+        log.log_map()
+
+    required = {s for s in args.wait_for.split(",") if s}
+    watch = node.watch_liveliness()
+    if not watch.wait_for(lambda alive: required <= alive, timeout_s=args.startup_timeout):
+        missing = sorted(required - watch.alive)
+        raise UserInputError(f"services not alive after {args.startup_timeout:.0f} s: {', '.join(missing)}")
+    node.log(f"mission {mission_id}: {scenario.name}, {setup.n_people} people, start {resolved.start}")
+
+    wall0 = time.perf_counter()
+    side = SimulationSide(setup)
+    planning_ms: list[float] = []
+    while side.end_reason is None:
+        if stop.is_set():
+            side.end_reason = "stopped"
+            break
+        sensed = side.sense()
+        k = sensed.pose.step
+        _publish(pub_clock, pub_pose, pub_scan, sensed)
+        if log is not None:
+            log.set_time(k, sensed.pose.stamp_s)
+            log.log_pose(sensed.pose, resolved.robot.radius_m)
+            if k % 5 == 0:
+                log.log_scan(sensed.scan, sensed.pose)
+            log.log_people_truth(side.sim.people())
+            log.log_clearance(side.sim.person_clearance_m())
+        waited = 0.0
+        while True:
+            joined = joiner.next(args.resend, stop=stop)
+            if joined is None:
+                if stop.is_set():
+                    break
+                waited += args.resend
+                if waited >= args.step_timeout:
+                    alive = ", ".join(sorted(watch.alive)) or "none"
+                    raise UserInputError(f"no answer for step {k} within {args.step_timeout:.0f} s (alive: {alive})")
+                _publish(pub_clock, pub_pose, pub_scan, sensed)
+                continue
+            if joined.step == k:
+                break
+        if joined is None:
+            side.end_reason = "stopped"
+            break
+        for p in path_q.drain():
+            if p.replanned:
+                planning_ms.append(p.planning_ms)
+        side.advance(joined.msgs["cmd"], joined.msgs["status"])
+
+    summary = build_summary(
+        side, planning_ms=planning_ms, wall_time_s=time.perf_counter() - wall0,
+        strategy=resolved.strategy, mission_id=mission_id,
+    )
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_trajectory(side.trajectory_array(), args.out / "trajectory.csv")
+    pub_end.put(m.MissionStatus(
+        stamp_s=side.sim.time_s, step=side.sim.step_index, state=summary["end_reason"],
+        monitored_ratio=summary["monitored_ratio"], detail=f"mission {mission_id} ended",
+    ))
+    if rec is not None:
+        rec.flush()
+    node.log(f"mission {mission_id} ended: {summary['end_reason']}, monitored {summary['monitored_ratio']:.3f}")
+    return 0
+
+
+def _publish(pub_clock, pub_pose, pub_scan, sensed) -> None:
+    pub_clock.put(sensed.clock)
+    pub_pose.put(sensed.pose)
+    pub_scan.put(sensed.scan)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return service_main(NAME, argv, configure, run)

@@ -1,0 +1,1 @@
+"""Visualisation adapters: Rerun logging and matplotlib figures. Algorithms never import these."""

@@ -1,0 +1,117 @@
+"""Matplotlib figures: the mission picture (like the paper's Fig. 4 / Fig. 29) and the offline
+partition with its graph (like Figs. 8-9)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
+
+from common.grid import GridMap  # noqa: E402
+from common.offline.plan import OfflinePlan  # noqa: E402
+
+
+def _extent(grid: GridMap) -> tuple[float, float, float, float]:
+    w, h = grid.size_m
+    ox, oy = grid.origin_xy_m
+    return (ox, ox + w, oy, oy + h)
+
+
+def _base_image(grid: GridMap) -> np.ndarray:
+    img = np.full((*grid.shape, 3), 0.75)
+    img[grid.free] = 1.0
+    img[grid.occupied] = 0.15
+    return img
+
+
+def _partition_colours(labels: np.ndarray) -> np.ndarray:
+    rng = np.random.default_rng(7)
+    n = int(labels.max()) + 1 if labels.size and labels.max() >= 0 else 0
+    palette = rng.uniform(0.55, 0.95, size=(max(n, 1), 3))
+    out = np.zeros((*labels.shape, 3))
+    ok = labels >= 0
+    out[ok] = palette[labels[ok]]
+    return out
+
+
+def _boundaries(labels: np.ndarray) -> np.ndarray:
+    b = np.zeros(labels.shape, dtype=bool)
+    b[:-1] |= labels[:-1] != labels[1:]
+    b[:, :-1] |= labels[:, :-1] != labels[:, 1:]
+    return b & (labels >= 0)
+
+
+def offline_figure(plan: OfflinePlan, path: Path, *, title: str = "") -> None:
+    grid, parts = plan.grid, plan.partitions
+    img = _base_image(grid)
+    colours = _partition_colours(parts.labels)
+    ok = parts.labels >= 0
+    img[ok] = colours[ok]
+    img[_boundaries(parts.labels)] = (0.35, 0.35, 0.35)
+    fig, ax = _figure(grid)
+    ax.imshow(img, origin="lower", extent=_extent(grid), interpolation="nearest")
+    pts = parts.points_xy
+    for i, j in plan.graph.edges:
+        ax.plot([pts[i, 0], pts[j, 0]], [pts[i, 1], pts[j, 1]], color=(0.1, 0.3, 0.8), lw=0.8)
+    ax.scatter(pts[:, 0], pts[:, 1], s=9, color=(0.1, 0.3, 0.8), zorder=3)
+    ax.set_title(title or f"{grid.name}: {len(pts)} partitions, {len(plan.graph.edges)} edges")
+    _save(fig, path)
+
+
+def mission_figure(
+    plan: OfflinePlan,
+    path: Path,
+    *,
+    target: np.ndarray,
+    observed: np.ndarray,
+    discarded: np.ndarray,
+    trajectory_xy: np.ndarray,
+    area_polygons: list[np.ndarray],
+    area_dense: list[bool],
+    track_points_xy: np.ndarray,
+    title: str,
+) -> None:
+    grid = plan.grid
+    img = _base_image(grid)
+    img[target & ~observed] = (0.55, 0.85, 0.55)  # unseen: green, as in the paper's figures
+    img[target & discarded & ~observed] = (0.85, 0.8, 0.45)  # discarded (occluded too long)
+    img[_boundaries(plan.partitions.labels)] = (0.8, 0.8, 0.8)
+    fig, ax = _figure(grid)
+    ax.imshow(img, origin="lower", extent=_extent(grid), interpolation="nearest")
+    if len(track_points_xy):
+        ax.scatter(track_points_xy[:, 0], track_points_xy[:, 1], s=1.5, color=(0.85, 0.1, 0.1), alpha=0.5,
+                   label="people seen (trajectories)")
+    for poly, dense in zip(area_polygons, area_dense, strict=True):
+        colour = (0.85, 0.05, 0.05) if dense else (1.0, 0.6, 0.0)
+        ax.add_patch(MplPolygon(poly, closed=True, fill=False, ec=colour, lw=1.4))
+    if len(trajectory_xy):
+        ax.plot(trajectory_xy[:, 0], trajectory_xy[:, 1], color=(0.1, 0.2, 0.85), lw=1.3, label="robot path")
+        ax.plot(*trajectory_xy[0], marker="s", color=(0.1, 0.2, 0.85), ms=7, label="start")
+        ax.plot(*trajectory_xy[-1], marker="o", color=(0.1, 0.2, 0.85), ms=6, mfc="white", label="end")
+    ax.plot([], [], color=(0.85, 0.05, 0.05), label="dense dynamic area")
+    ax.plot([], [], color=(1.0, 0.6, 0.0), label="non-dense dynamic area")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
+    ax.set_title(title, fontsize=9)
+    _save(fig, path)
+
+
+def _figure(grid: GridMap):
+    w, h = grid.size_m
+    scale = 9.0 / max(w, h)
+    fig, ax = plt.subplots(figsize=(max(4.0, w * scale) + 0.5, max(3.0, h * scale) + 0.6), dpi=130)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal")
+    return fig, ax
+
+
+def _save(fig, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

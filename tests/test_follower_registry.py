@@ -1,0 +1,58 @@
+"""Follower protocol and registry (paper Sec. 7.2.3: the follower can be replaced)."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from common.errors import ConfigError
+from common.follower import FOLLOWERS, Follower, make_follower, register_follower
+from common.follower.paper import PaperFollower, PaperFollowerConfig
+from common.geometry import Pose2D
+from common.grid import GridMap
+from common.robot import RobotConfig
+
+
+def tiny_plan():
+    free = np.ones((10, 10), dtype=bool)
+    return types.SimpleNamespace(grid=GridMap("t", free, ~free, 0.1), d_so_m=np.full((10, 10), 0.3),
+                                 cspace_free=free)
+
+
+def test_paper_follower_is_registered_and_built():
+    f = make_follower("paper", plan=tiny_plan(), robot=RobotConfig())
+    assert isinstance(f, PaperFollower) and isinstance(f, Follower)
+    cfg = PaperFollowerConfig(min_lookahead_m=0.5)
+    assert make_follower("paper", plan=tiny_plan(), robot=RobotConfig(), cfg=cfg)._cfg is cfg
+    v, w = f.command(pose=Pose2D(0.2, 0.2, 0.0), velocity=(0.0, 0.0),
+                     path_xy=np.array([[0.2, 0.2], [0.8, 0.2]]), obstacle_points_xy=np.zeros((0, 2)),
+                     dt_s=0.1)
+    assert v > 0 and abs(w) < 1e-9
+
+
+def test_unknown_follower_is_a_config_error():
+    with pytest.raises(ConfigError, match="paper"):
+        make_follower("nope", plan=tiny_plan(), robot=RobotConfig())
+
+
+def test_register_a_follower():
+    class Stop:
+        def __init__(self, plan, robot, cfg):
+            self.cfg = cfg
+
+        def command(self, *, pose, velocity, path_xy, obstacle_points_xy, dt_s):
+            return 0.0, 0.0
+
+        def reset(self):
+            pass
+
+    register_follower("stop_test", Stop)
+    try:
+        f = make_follower("stop_test", plan=tiny_plan(), robot=RobotConfig(), cfg=3)
+        assert isinstance(f, Stop) and f.cfg == 3 and isinstance(f, Follower)
+    finally:
+        FOLLOWERS.pop("stop_test")
+    with pytest.raises(ConfigError):
+        register_follower("", Stop)
