@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -156,17 +155,12 @@ def test_observed_map_counts_and_discards():
         om.observed[0, 0] = True
 
 
-def test_timing_on_a_large_map():
+def test_large_map_region_is_large():
     grid = room_grid(438, 626, 0.05, boxes=[(100, 120, 200, 260), (300, 320, 100, 400)])
     pose = Pose2D(15.0, 11.0, 0.3)
     scan = cast_scan(grid, pose, n_beams=1080)
-    visible_region(scan, pose, grid=grid, range_m=30.0)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        reg = visible_region(scan, pose, grid=grid, range_m=30.0)
-    per_call = (time.perf_counter() - t0) / 5
-    assert reg.count > 150_000
-    assert per_call < 0.05  # typically ~2 ms on the 2-core target
+    reg = visible_region(scan, pose, grid=grid, range_m=30.0)
+    assert reg.count > 150_000  # speed is measured by `mada bench`, not here
 
 
 @settings(max_examples=25, deadline=None)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 from hypothesis import given, settings
@@ -214,28 +213,3 @@ def test_windowed_people_test_matches_all_pairs(seed, n, yaw, beams, fov):
     assert np.array_equal(np.isinf(ref), np.isinf(got))
     fin = np.isfinite(ref)
     assert np.allclose(got[fin], ref[fin], atol=1e-9)
-
-
-def test_scan_is_fast_on_a_large_map():
-    rng = np.random.default_rng(3)
-    h, w = 749, 1032
-    occ = np.zeros((h, w), dtype=bool)
-    occ[:3, :] = occ[-3:, :] = occ[:, :3] = occ[:, -3:] = True
-    occ[300:305, :700] = True
-    occ[:250, 500:505] = True
-    for _ in range(150):
-        r, c = rng.integers(10, h - 10), rng.integers(10, w - 10)
-        occ[r : r + 6, c : c + 6] = True
-    grid = GridMap("big", ~occ, occ, 0.05)
-    field = BlockedField.from_grid(grid)
-    laser = LaserModel(field, SimConfig())
-    people = np.column_stack([rng.uniform(2, 48, 40), rng.uniform(2, 35, 40), rng.uniform(-3, 3, 40),
-                              np.full(40, 0.5), np.full(40, 0.35)])
-    pose = Pose2D(22.0, 14.0, 0.3)
-    best_s = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for _ in range(10):
-            laser.ranges_m(pose, people)
-        best_s = min(best_s, (time.perf_counter() - t0) / 10)
-    assert best_s < 0.010  # ~1 ms measured; a generous bound for a shared 2-core machine

@@ -168,15 +168,24 @@ def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: flo
     k *= np.float32(1.0 / inc)
     k += np.float32(0.5 * n)
     lo = np.floor(k - np.float32(0.5)).astype(np.int32)  # beam at or before the bearing
-    # table[lo + 1] = min(beam lo, beam lo + 1) for lo in [-1, n]; wraps for a full circle.
+    # Between two beams the free range is interpolated when the two returns are close (a wall
+    # seen at a grazing angle), and is the nearer one at an occluding edge (a person in front of
+    # a far wall): |a - b| <= 0.1 max(a, b) + 0.1 m counts as close.
     idx = np.arange(-1, n + 1)
     if full_circle:
-        table = np.minimum(free[idx % n], free[(idx + 1) % n])
+        t_a, t_b = free[idx % n], free[(idx + 1) % n]
     else:
-        table = np.minimum(free[np.clip(idx, 0, n - 1)], free[np.clip(idx + 1, 0, n - 1)])
+        t_a, t_b = free[np.clip(idx, 0, n - 1)], free[np.clip(idx + 1, 0, n - 1)]
+    t_a, t_b = t_a.astype(np.float32), t_b.astype(np.float32)
+    smooth = np.abs(t_a - t_b) <= 0.1 * np.maximum(t_a, t_b) + 0.1
+    frac = k - np.float32(0.5)
+    frac -= np.floor(frac)
     np.clip(lo, -1, n, out=lo)
     lo += 1
-    limit = np.take(np.minimum(table + 0.5 * res, range_m).astype(np.float32), lo)
+    a = np.take(t_a, lo)
+    b = np.take(t_b, lo)
+    limit = np.where(np.take(smooth, lo), a + (b - a) * frac, np.minimum(a, b))
+    limit = np.minimum(limit + np.float32(0.5 * res), np.float32(range_m))
     mask = (dist <= limit) & grid.free[r0:r1, c0:c1]
     if not full_circle:
         mask &= (k >= 0) & (k < np.float32(n))
