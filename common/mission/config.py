@@ -35,6 +35,7 @@ class MissionConfig:
     projection_s: float = 0.0  # horizon of obstacle motion projection, seconds (Sec. 8.3.1); 0 = off
     visibility_range_m: float | None = None  # monitoring range r_v; None = the scenario's
     start: tuple[float, float, float] | None = None  # robot start (x, y, yaw); None = the scenario's
+    fmm_window_m: float = 5.0  # path wavefront limited to the start-goal box grown by this, metres; 0 = map
     blocked_wait_s: float = 20.0  # how long to wait when every unseen cell is cut off, seconds
     stuck_window_s: float = 60.0  # no progress (motion or new cells) for this long = stuck, seconds
     robot: RobotConfig = field(default_factory=RobotConfig)  # robot footprint and limits
@@ -54,6 +55,8 @@ class MissionConfig:
             value = getattr(self, name)
             if not _positive(value):
                 raise ConfigError(f"{name.replace('_', '-')} must be a positive number, got {value!r}")
+        if not (_finite(self.fmm_window_m) and self.fmm_window_m >= 0.0):
+            raise ConfigError(f"fmm-window must be >= 0 metres, got {self.fmm_window_m!r}")
         if not (_finite(self.o_th) and 0.0 <= self.o_th <= 1.0):
             raise ConfigError(f"o-th must be a fraction in [0, 1], got {self.o_th!r}")
         if not (_finite(self.safety_factor) and self.safety_factor >= 0.0):

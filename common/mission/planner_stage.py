@@ -136,7 +136,11 @@ class PlannerStage:
             return np.zeros((0, 2))
         try:
             path = plan_path(
-                speed, grid=self._plan.grid, goal_xy=np.asarray(decision.goal_xy), start_xy=view.robot.xy
+                speed,
+                grid=self._plan.grid,
+                goal_xy=np.asarray(decision.goal_xy),
+                start_xy=view.robot.xy,
+                window_margin_m=self._cfg.fmm_window_m or None,
             )
         except PlanningError:
             return np.zeros((0, 2))

@@ -283,20 +283,51 @@ def plan_path(
     start_xy: np.ndarray | tuple[float, float],
     narrow: float = 0.0,
     order: int = 2,
+    window_margin_m: float | None = None,
 ) -> PathPlan:
-    """Travel time from the goal over ``speed`` and its descent from the start; ends at ``goal_xy``."""
+    """Travel time from the goal over ``speed`` and its descent from the start; ends at ``goal_xy``.
+
+    With ``window_margin_m``, the wavefront only runs in the box around start and goal grown by
+    that margin (and by half their distance); when the start is not reached inside it, the margin
+    doubles until the box covers the map. The path can then not leave the box, which costs
+    optimality only when the best way around an obstacle is a detour wider than the margin.
+    """
     goal = np.asarray(goal_xy, dtype=np.float64).reshape(2)
+    start = np.asarray(start_xy, dtype=np.float64).reshape(2)
     goal_rc = grid.cells_from_points(goal[None])[0]
-    T = travel_time(speed, goal_rc, resolution_m=float(grid.resolution_m), narrow=narrow, order=order)
-    pts = descend_path(T, start_xy, grid=grid, speed=speed)
+    s_rc = grid.cells_from_points(start[None])[0]
+    res = float(grid.resolution_m)
+    h, w = grid.shape
+    margin = None if window_margin_m is None else float(window_margin_m)
+    while True:
+        if margin is None:
+            T = travel_time(speed, goal_rc, resolution_m=res, narrow=narrow, order=order)
+            covers_map = True
+        else:
+            span = 0.5 * float(np.hypot(*(start - goal))) + margin
+            m = int(math.ceil(span / res))
+            r0, r1 = max(min(goal_rc[0], s_rc[0]) - m, 0), min(max(goal_rc[0], s_rc[0]) + m + 1, h)
+            c0, c1 = max(min(goal_rc[1], s_rc[1]) - m, 0), min(max(goal_rc[1], s_rc[1]) + m + 1, w)
+            covers_map = r0 == 0 and c0 == 0 and r1 == h and c1 == w
+            sub = np.ascontiguousarray(speed[r0:r1, c0:c1])  # skfmm needs a contiguous array
+            T_sub = travel_time(sub, goal_rc - (r0, c0), resolution_m=res, narrow=narrow, order=order)
+            data = np.full((h, w), np.inf)
+            mask = np.ones((h, w), dtype=bool)
+            data[r0:r1, c0:c1] = np.ma.getdata(T_sub)
+            mask[r0:r1, c0:c1] = np.ma.getmaskarray(T_sub)
+            T = np.ma.MaskedArray(data, mask=mask)
+        try:
+            pts = descend_path(T, start_xy, grid=grid, speed=speed)
+            break
+        except PlanningError:
+            if covers_map:
+                raise
+            margin *= 2.0
     end_rc = grid.cells_from_points(pts[-1:])[0]
     if np.array_equal(end_rc, goal_rc):
         pts[-1] = goal
     else:
         pts = np.vstack([pts, goal[None]])
-    start = np.asarray(start_xy, dtype=np.float64).reshape(2)
-    s_rc = grid.cells_from_points(start[None])[0]
-    h, w = grid.shape
     if 0 <= s_rc[0] < h and 0 <= s_rc[1] < w and not np.ma.getmaskarray(T)[s_rc[0], s_rc[1]]:
         cost = float(T[s_rc[0], s_rc[1]])
     else:

@@ -220,6 +220,7 @@ class HighLevelPlanner:
         self._cspace_flat = np.asarray(plan.cspace_free, dtype=bool).ravel()
         self._blocked = np.asarray(grid.blocked, dtype=bool)
         self._res = float(grid.resolution_m)
+        self._grid = grid
         self._boxes = ndimage.find_objects(self._labels + 1, max_label=self._n)
         edges = np.asarray(plan.graph.edges, dtype=np.int64).reshape(-1, 2)
         self._edges = edges
@@ -240,6 +241,10 @@ class HighLevelPlanner:
         self._tried = np.zeros(h * w, dtype=bool)  # goal cells already visited (Alg. 2 "not tried")
         self._goal: _Goal | None = None
 
+    def _cells_xy(self, flat: np.ndarray) -> np.ndarray:
+        rc = np.stack(np.divmod(np.asarray(flat, dtype=np.int64), self._shape[1]), axis=1)
+        return self._grid.points_from_cells(rc)
+
     # -- public state ----------------------------------------------------------------------
     @property
     def config(self) -> HighLevelConfig:
@@ -256,9 +261,23 @@ class HighLevelPlanner:
 
     # -- main entry ------------------------------------------------------------------------
     def plan_goal(
-        self, *, robot_xy, remaining: np.ndarray, speed: np.ndarray, now_s: float, force: bool = False
+        self,
+        *,
+        robot_xy,
+        remaining: np.ndarray,
+        speed: np.ndarray,
+        now_s: float,
+        force: bool = False,
+        occluders_xy: np.ndarray | None = None,
+        occluder_radii_m: np.ndarray | None = None,
     ) -> GoalDecision:
-        """Run Sec. 7.1 for the robot at ``robot_xy`` (world metres); see the module docstring."""
+        """Run Sec. 7.1 for the robot at ``robot_xy`` (world metres); see the module docstring.
+
+        ``occluders_xy`` (the visible moving obstacles, with ``occluder_radii_m``) decide what the
+        eq. (5) wait is for: on arrival, only cells whose line of sight from the goal passes through
+        an obstacle are waited for; cells in plain static line of sight with nobody in between
+        cannot be revealed by waiting and are discarded at once. None keeps the paper's rule.
+        """
         remaining = np.asarray(remaining, dtype=bool)
         speed = np.asarray(speed, dtype=np.float64)
         if remaining.shape != self._shape or speed.shape != self._shape:
@@ -307,6 +326,13 @@ class HighLevelPlanner:
                     ]
                 else:
                     vis = tgt
+                if vis.size and occluders_xy is not None:
+                    occl = _occluded(
+                        self._cells_xy(vis), g.xy, np.asarray(occluders_xy, dtype=np.float64).reshape(-1, 2),
+                        np.asarray(occluder_radii_m, dtype=np.float64).reshape(-1),
+                    )
+                    discard[vis[~occl]] = True
+                    vis = vis[occl]
                 if vis.size:
                     g.wait_start_s = float(now_s)
                     g.t_wait_s = self._cfg.wait_scale * float(self._d_max[g.partition]) / self._cfg.v_max_mps
@@ -549,6 +575,19 @@ class HighLevelPlanner:
 
     def _mask(self, discard: np.ndarray) -> np.ndarray | None:
         return discard.reshape(self._shape).copy() if discard.any() else None
+
+
+def _occluded(cells_xy: np.ndarray, eye_xy, occ_xy: np.ndarray, occ_r: np.ndarray) -> np.ndarray:
+    """For each cell, whether the segment eye -> cell passes within an occluder's radius."""
+    if occ_xy.shape[0] == 0 or cells_xy.shape[0] == 0:
+        return np.zeros(cells_xy.shape[0], dtype=bool)
+    eye = np.asarray(eye_xy, dtype=np.float64).reshape(1, 1, 2)
+    d = cells_xy[:, None, :] - eye  # [K, 1, 2]
+    q = occ_xy[None, :, :] - eye  # [1, M, 2]
+    t = np.clip((q * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)  # [K, M]
+    closest = eye + t[..., None] * d
+    dist = np.hypot(*(closest - occ_xy[None, :, :]).transpose(2, 0, 1))
+    return (dist <= occ_r[None, :]).any(axis=1)
 
 
 def _sum_to_root(parent: np.ndarray, value: np.ndarray) -> np.ndarray:

@@ -73,7 +73,13 @@ class MadaStrategy:
 
     def goal(self, view: WorldView, speed: np.ndarray, *, force: bool) -> GoalDecision:
         return self._high.plan_goal(
-            robot_xy=view.robot.xy, remaining=view.remaining, speed=speed, now_s=view.stamp_s, force=force
+            robot_xy=view.robot.xy,
+            remaining=view.remaining,
+            speed=speed,
+            now_s=view.stamp_s,
+            force=force,
+            occluders_xy=view.obstacles_xy,
+            occluder_radii_m=view.obstacle_radii_m,
         )
 
 
