@@ -74,7 +74,7 @@ def run_up(args: argparse.Namespace) -> UpResult:
         seen_alive: set[str] = set()
         deadline = time.monotonic() + args.timeout
         while sim.poll() is None and time.monotonic() < deadline:
-            alive = watch.alive
+            alive = watch.alive()
             seen_alive |= set(alive) & set(SERVICES)
             for name, p in procs.items():
                 if name != "simulator" and p.poll() is not None and p.returncode != 0 and name not in died:

@@ -74,7 +74,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     required = {s for s in args.wait_for.split(",") if s}
     watch = node.watch_liveliness()
     if not watch.wait_for(lambda alive: required <= alive, timeout_s=args.startup_timeout):
-        missing = sorted(required - watch.alive)
+        missing = sorted(required - watch.alive())
         raise UserInputError(f"services not alive after {args.startup_timeout:.0f} s: {', '.join(missing)}")
     node.log(f"mission {mission_id}: {scenario.name}, {setup.n_people} people, start {resolved.start}")
 
@@ -103,7 +103,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                     break
                 waited += args.resend
                 if waited >= args.step_timeout:
-                    alive = ", ".join(sorted(watch.alive)) or "none"
+                    alive = ", ".join(sorted(watch.alive())) or "none"
                     raise UserInputError(f"no answer for step {k} within {args.step_timeout:.0f} s (alive: {alive})")
                 _publish(pub_clock, pub_pose, pub_scan, sensed)
                 continue
