@@ -50,14 +50,23 @@ def machine() -> dict:
                     break
     except OSError:
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "system": platform.system()}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "system": platform.system(),
+    }
 
 
 def _pct(values: list[float]) -> dict:
     a = np.asarray(values, dtype=np.float64)
     if a.size == 0:
         return {"p50": None, "p95": None, "n": 0}
-    return {"p50": round(float(np.percentile(a, 50)), 2), "p95": round(float(np.percentile(a, 95)), 2), "n": int(a.size)}
+    return {
+        "p50": round(float(np.percentile(a, 50)), 2),
+        "p95": round(float(np.percentile(a, 95)), 2),
+        "n": int(a.size),
+    }
 
 
 def bench_offline(map_name: str, repeats: int) -> float:
@@ -99,8 +108,11 @@ def bench_mission(map_name: str, people: int, seeds: list[int]) -> dict:
         wall = time.perf_counter() - t0
         walls.append(wall)
         factors.append(result.summary["mission_time_s"] / wall)
-    return {"realtime_factor": round(statistics.median(factors), 2), "wall_s": round(statistics.median(walls), 2),
-            "seeds": seeds}
+    return {
+        "realtime_factor": round(statistics.median(factors), 2),
+        "wall_s": round(statistics.median(walls), 2),
+        "seeds": seeds,
+    }
 
 
 def run_bench_command(args: argparse.Namespace) -> int:
@@ -134,4 +146,3 @@ def run_bench_command(args: argparse.Namespace) -> int:
         args.out.write_text(json.dumps(out, indent=2) + "\n")
         print(f"wrote {args.out}")
     return 0
-

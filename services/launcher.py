@@ -36,10 +36,28 @@ class UpResult:
 
 def mission_argv(args: argparse.Namespace) -> list[str]:
     """The mission options of `mada up`, forwarded to the simulator."""
-    out = ["--map", args.map, "--strategy", args.strategy, "--follower", args.follower,
-           "--obstacle-speed", args.obstacle_speed, "--seed", str(args.seed), "--max-time", str(args.max_time),
-           "--o-th", str(args.o_th), "--safety-factor", str(args.safety_factor),
-           "--memory-mode", args.memory_mode, "--projection", str(args.projection)]
+    out = [
+        "--map",
+        args.map,
+        "--strategy",
+        args.strategy,
+        "--follower",
+        args.follower,
+        "--obstacle-speed",
+        args.obstacle_speed,
+        "--seed",
+        str(args.seed),
+        "--max-time",
+        str(args.max_time),
+        "--o-th",
+        str(args.o_th),
+        "--safety-factor",
+        str(args.safety_factor),
+        "--memory-mode",
+        args.memory_mode,
+        "--projection",
+        str(args.projection),
+    ]
     if args.obstacles is not None:
         out += ["--obstacles", str(args.obstacles)]
     if args.visibility is not None:
@@ -119,4 +137,3 @@ def run_up_command(args: argparse.Namespace) -> int:
     if result.died:
         print(f"mada up: services that died: {', '.join(result.died)}", file=sys.stderr)
     return result.exit_code
-

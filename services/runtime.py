@@ -368,8 +368,9 @@ class Node:
     """One service's presence on the network: ``with Node(name, keys, zcfg) as node: ...``."""
 
     def __init__(self, name: str, keys: Keys, zcfg: ZenohConfig | None = None, *,
-                 log_stream: TextIO | None = None) -> None:
+                 log_stream: TextIO | None = None, announce: bool = True) -> None:
         self.name = name
+        self._announce_on_open = announce
         self.keys = keys
         self.token_key = keys.liveliness(name)  # validates the service name
         self.zcfg = zcfg if zcfg is not None else ZenohConfig()
@@ -396,11 +397,17 @@ class Node:
             raise RuntimeError(f"node {self.name} is already open or closed (a Node opens once)")
         self._session = open_session(self.zcfg)
         atexit.register(self.close)  # a session left open at exit hangs the interpreter
-        try:
-            self._entities.append(self._session.liveliness().declare_token(self.token_key))
-        except BaseException:
-            self.close()
-            raise
+        if self._announce_on_open:
+            try:
+                self.announce()
+            except BaseException:
+                self.close()
+                raise
+
+    def announce(self) -> None:
+        """Declare the liveliness token. A service created with ``announce=False`` calls this once
+        its subscribers are declared, so "alive" also means "ready to receive"."""
+        self._track(self.session.liveliness().declare_token(self.token_key))
 
     def close(self) -> None:
         """Undeclare every subscriber, queryable, publisher and the token; close the session."""

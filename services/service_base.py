@@ -38,18 +38,38 @@ def _env_list(name: str) -> list[str]:
 
 
 def add_service_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", default=os.environ.get("MADA_ROBOT", "robot"), help="robot namespace of the keys")
-    p.add_argument("--zenoh-mode", default=os.environ.get("MADA_ZENOH_MODE", "peer"),
-                   choices=("peer", "client", "router"))
-    p.add_argument("--listen", action="append", default=_env_list("MADA_LISTEN"), help="zenoh endpoint to listen on")
-    p.add_argument("--connect", action="append", default=_env_list("MADA_CONNECT"), help="zenoh endpoint to connect to")
-    p.add_argument("--zenoh-config", default=os.environ.get("MADA_ZENOH_CONFIG"), help="zenoh JSON5 config file")
-    p.add_argument("--recordings", type=Path, default=Path(os.environ.get("MADA_RECORDINGS", "recordings")),
-                   help="folder of the Rerun recordings (<folder>/<mission_id>/<service>.rrd)")
+    p.add_argument(
+        "--robot", default=os.environ.get("MADA_ROBOT", "robot"), help="robot namespace of the keys"
+    )
+    p.add_argument(
+        "--zenoh-mode",
+        default=os.environ.get("MADA_ZENOH_MODE", "peer"),
+        choices=("peer", "client", "router"),
+    )
+    p.add_argument(
+        "--listen", action="append", default=_env_list("MADA_LISTEN"), help="zenoh endpoint to listen on"
+    )
+    p.add_argument(
+        "--connect", action="append", default=_env_list("MADA_CONNECT"), help="zenoh endpoint to connect to"
+    )
+    p.add_argument(
+        "--zenoh-config", default=os.environ.get("MADA_ZENOH_CONFIG"), help="zenoh JSON5 config file"
+    )
+    p.add_argument(
+        "--recordings",
+        type=Path,
+        default=Path(os.environ.get("MADA_RECORDINGS", "recordings")),
+        help="folder of the Rerun recordings (<folder>/<mission_id>/<service>.rrd)",
+    )
     p.add_argument("--no-rrd", action="store_true", help="do not write a recording")
-    p.add_argument("--viewer", default=os.environ.get("MADA_VIEWER"),
-                   help="stream to a running Rerun viewer at this gRPC URL instead of a file")
-    p.add_argument("--startup-timeout", type=float, default=120.0, help="seconds to wait for the mission set-up")
+    p.add_argument(
+        "--viewer",
+        default=os.environ.get("MADA_VIEWER"),
+        help="stream to a running Rerun viewer at this gRPC URL instead of a file",
+    )
+    p.add_argument(
+        "--startup-timeout", type=float, default=120.0, help="seconds to wait for the mission set-up"
+    )
     p.add_argument("--step-timeout", type=float, default=60.0, help="seconds to wait for one step's inputs")
 
 
@@ -115,7 +135,10 @@ def service_main(
     configure: Callable[[argparse.ArgumentParser], None],
     run: Callable[[argparse.Namespace, Node, threading.Event], int],
 ) -> int:
-    """Parse options, open the node, run; user errors are one line and exit code 2."""
+    """Parse options, open the node, run; user errors are one line and exit code 2.
+
+    ``run`` must call ``node.announce()`` once its subscribers are declared (ready to receive).
+    """
     parser = ServiceParser(prog=f"mada-{name}", description=f"the mada {name} service")
     add_service_options(parser)
     configure(parser)
@@ -123,7 +146,7 @@ def service_main(
     stop = threading.Event()
     restore = install_signal_handlers(stop)
     try:
-        with Node(name, Keys(args.robot), zenoh_config_from_args(args)) as node:
+        with Node(name, Keys(args.robot), zenoh_config_from_args(args), announce=False) as node:
             return run(args, node, stop)
     except UserInputError as exc:
         sys.stderr.write(f"mada-{name}: error: {exc}\n")

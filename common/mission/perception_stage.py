@@ -53,7 +53,9 @@ class PerceptionStage:
         region = visible_region(scan, pose, grid=grid, range_m=self._cfg.visibility_range_m)
         new_flat = self.observed.update_cells(region)
 
-        detections = detect_obstacles(scan, pose, grid=grid, d_so_m=self._plan.d_so_m, cfg=self._cfg.detection)
+        detections = detect_obstacles(
+            scan, pose, grid=grid, d_so_m=self._plan.d_so_m, cfg=self._cfg.detection
+        )
         tracks = self._tracker.update(detections, stamp_s=stamp, region=region)
         areas = self._areas.update(tracks, region=region)
         if self._areas.forgotten_track_ids:  # memory mode (iii): those trajectories are gone for good

@@ -37,7 +37,9 @@ class PlannerOutput:
 
 
 class PlannerStage:
-    def __init__(self, plan: OfflinePlan, target: np.ndarray, cfg: MissionConfig, *, visibility_range_m: float):
+    def __init__(
+        self, plan: OfflinePlan, target: np.ndarray, cfg: MissionConfig, *, visibility_range_m: float
+    ):
         self._plan = plan
         self._cfg = cfg
         self.observed = ObservedMap(plan.grid, target)

@@ -59,7 +59,9 @@ def resolve_config(cfg: MissionConfig) -> tuple[MissionConfig, Scenario]:
         cfg,
         obstacles=cfg.obstacles if cfg.obstacles is not None else int(scenario.obstacle_presets["non_dense"]),
         visibility_range_m=(
-            cfg.visibility_range_m if cfg.visibility_range_m is not None else float(scenario.visibility_range_m)
+            cfg.visibility_range_m
+            if cfg.visibility_range_m is not None
+            else float(scenario.visibility_range_m)
         ),
         start=(scenario.start.x_m, scenario.start.y_m, scenario.start.yaw_rad),
     )
@@ -73,8 +75,12 @@ def setup_from_grid(cfg: MissionConfig, grid: GridMap, *, scenario: Scenario | N
     start = Pose2D(*cfg.start)
     if scenario is None:
         scenario = Scenario(
-            name=grid.name, grid=grid, start=start, people_regions=(),
-            visibility_range_m=cfg.visibility_range_m, obstacle_presets={"non_dense": cfg.obstacles},
+            name=grid.name,
+            grid=grid,
+            start=start,
+            people_regions=(),
+            visibility_range_m=cfg.visibility_range_m,
+            obstacle_presets={"non_dense": cfg.obstacles},
         )
     t0 = time.perf_counter()
     plan = build_offline_plan(grid, robot=cfg.robot, cfg=OfflineConfig())

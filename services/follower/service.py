@@ -28,12 +28,15 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     setup, cfg = net.setup, net.setup.cfg
     stage = FollowerStage(setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s)
     pub_cmd = node.publisher(keys.cmd_vel, msg_type=m.CmdVel)
-    joiner = StepJoiner({
-        "pose": node.queue(keys.pose, m.Pose, maxlen=256),
-        "path": node.queue(keys.path, m.Path, maxlen=256),
-        "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
-    })
+    joiner = StepJoiner(
+        {
+            "pose": node.queue(keys.pose, m.Pose, maxlen=256),
+            "path": node.queue(keys.path, m.Path, maxlen=256),
+            "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
+        }
+    )
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
+    node.announce()
 
     rec = open_service_recording(args, net.mission_id, NAME)
     cache: dict[int, m.CmdVel] = {}

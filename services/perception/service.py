@@ -41,11 +41,14 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     pub_obs = node.publisher(keys.obstacles, msg_type=m.Obstacles)
     pub_areas = node.publisher(keys.dynamic_areas, msg_type=m.DynamicAreas)
     pub_seen = node.publisher(keys.observed, msg_type=m.ObservedDelta)
-    joiner = StepJoiner({
-        "scan": node.queue(keys.scan, m.Scan, maxlen=256),
-        "pose": node.queue(keys.pose, m.Pose, maxlen=256),
-    })
+    joiner = StepJoiner(
+        {
+            "scan": node.queue(keys.scan, m.Scan, maxlen=256),
+            "pose": node.queue(keys.pose, m.Pose, maxlen=256),
+        }
+    )
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
+    node.announce()
 
     log = None
     rec = open_service_recording(args, net.mission_id, NAME)

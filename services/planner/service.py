@@ -31,13 +31,16 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     pub_goal = node.publisher(keys.goal, msg_type=m.Goal)
     pub_path = node.publisher(keys.path, msg_type=m.Path)
     pub_status = node.publisher(keys.mission_status, msg_type=m.MissionStatus)
-    joiner = StepJoiner({
-        "pose": node.queue(keys.pose, m.Pose, maxlen=256),
-        "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
-        "areas": node.queue(keys.dynamic_areas, m.DynamicAreas, maxlen=256),
-        "observed": node.queue(keys.observed, m.ObservedDelta, maxlen=256),
-    })
+    joiner = StepJoiner(
+        {
+            "pose": node.queue(keys.pose, m.Pose, maxlen=256),
+            "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
+            "areas": node.queue(keys.dynamic_areas, m.DynamicAreas, maxlen=256),
+            "observed": node.queue(keys.observed, m.ObservedDelta, maxlen=256),
+        }
+    )
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
+    node.announce()
 
     log = None
     rec = open_service_recording(args, net.mission_id, NAME)

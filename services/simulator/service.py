@@ -36,9 +36,14 @@ def configure(p: argparse.ArgumentParser) -> None:
 
     add_mission_options(p)
     p.add_argument("--mission-id", default=None, help="mission id shared by every process (default: random)")
-    p.add_argument("--out", type=Path, default=Path("out/up"), help="folder of summary.json and trajectory.csv")
-    p.add_argument("--wait-for", default=",".join(PLANNING_SIDE),
-                   help="services that must be alive before the first step (comma-separated)")
+    p.add_argument(
+        "--out", type=Path, default=Path("out/up"), help="folder of summary.json and trajectory.csv"
+    )
+    p.add_argument(
+        "--wait-for",
+        default=",".join(PLANNING_SIDE),
+        help="services that must be alive before the first step (comma-separated)",
+    )
     p.add_argument("--resend", type=float, default=2.0, help="seconds before a step is published again")
 
 
@@ -71,6 +76,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         log = MissionLogger(rec, scenario.grid)
         log.log_map()
 
+    node.announce()
     required = {s for s in args.wait_for.split(",") if s}
     watch = node.watch_liveliness()
     if not watch.wait_for(lambda alive: required <= alive, timeout_s=args.startup_timeout):
@@ -104,7 +110,9 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                 waited += args.resend
                 if waited >= args.step_timeout:
                     alive = ", ".join(sorted(watch.alive())) or "none"
-                    raise UserInputError(f"no answer for step {k} within {args.step_timeout:.0f} s (alive: {alive})")
+                    raise UserInputError(
+                        f"no answer for step {k} within {args.step_timeout:.0f} s (alive: {alive})"
+                    )
                 _publish(pub_clock, pub_pose, pub_scan, sensed)
                 continue
             if joined.step == k:
@@ -118,19 +126,29 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         side.advance(joined.msgs["cmd"], joined.msgs["status"])
 
     summary = build_summary(
-        side, planning_ms=planning_ms, wall_time_s=time.perf_counter() - wall0,
-        strategy=resolved.strategy, mission_id=mission_id,
+        side,
+        planning_ms=planning_ms,
+        wall_time_s=time.perf_counter() - wall0,
+        strategy=resolved.strategy,
+        mission_id=mission_id,
     )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_trajectory(side.trajectory_array(), args.out / "trajectory.csv")
-    pub_end.put(m.MissionStatus(
-        stamp_s=side.sim.time_s, step=side.sim.step_index, state=summary["end_reason"],
-        monitored_ratio=summary["monitored_ratio"], detail=f"mission {mission_id} ended",
-    ))
+    pub_end.put(
+        m.MissionStatus(
+            stamp_s=side.sim.time_s,
+            step=side.sim.step_index,
+            state=summary["end_reason"],
+            monitored_ratio=summary["monitored_ratio"],
+            detail=f"mission {mission_id} ended",
+        )
+    )
     if rec is not None:
         rec.flush()
-    node.log(f"mission {mission_id} ended: {summary['end_reason']}, monitored {summary['monitored_ratio']:.3f}")
+    node.log(
+        f"mission {mission_id} ended: {summary['end_reason']}, monitored {summary['monitored_ratio']:.3f}"
+    )
     return 0
 
 

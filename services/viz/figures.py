@@ -8,12 +8,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Polygon as MplPolygon
 
-from common.grid import GridMap  # noqa: E402
-from common.offline.plan import OfflinePlan  # noqa: E402
+from common.grid import GridMap
+from common.offline.plan import OfflinePlan
 
 
 def _extent(grid: GridMap) -> tuple[float, float, float, float]:
@@ -84,8 +84,14 @@ def mission_figure(
     fig, ax = _figure(grid)
     ax.imshow(img, origin="lower", extent=_extent(grid), interpolation="nearest")
     if len(track_points_xy):
-        ax.scatter(track_points_xy[:, 0], track_points_xy[:, 1], s=1.5, color=(0.85, 0.1, 0.1), alpha=0.5,
-                   label="people seen (trajectories)")
+        ax.scatter(
+            track_points_xy[:, 0],
+            track_points_xy[:, 1],
+            s=1.5,
+            color=(0.85, 0.1, 0.1),
+            alpha=0.5,
+            label="people seen (trajectories)",
+        )
     for poly, dense in zip(area_polygons, area_dense, strict=True):
         colour = (0.85, 0.05, 0.05) if dense else (1.0, 0.6, 0.0)
         ax.add_patch(MplPolygon(poly, closed=True, fill=False, ec=colour, lw=1.4))

@@ -13,8 +13,14 @@ from services.viz.rerun_log import MissionLogger, open_recording
 class RerunMissionObserver:
     """Logs every step; the scan and the observed overlay are decimated to keep files small."""
 
-    def __init__(self, path: Path | None = None, *, connect: str | None = None, scan_every: int = 5,
-                 observed_every: int = 10) -> None:
+    def __init__(
+        self,
+        path: Path | None = None,
+        *,
+        connect: str | None = None,
+        scan_every: int = 5,
+        observed_every: int = 10,
+    ) -> None:
         self._path = path
         self._connect = connect
         self._scan_every = scan_every

@@ -108,10 +108,18 @@ class MissionLogger:
     def log_pose(self, pose: m.Pose, robot_radius_m: float) -> None:
         c = self.px(np.array([[pose.x_m, pose.y_m]]))
         tip = self.px(
-            np.array([[pose.x_m + 2 * robot_radius_m * np.cos(pose.yaw_rad),
-                       pose.y_m + 2 * robot_radius_m * np.sin(pose.yaw_rad)]])
+            np.array(
+                [
+                    [
+                        pose.x_m + 2 * robot_radius_m * np.cos(pose.yaw_rad),
+                        pose.y_m + 2 * robot_radius_m * np.sin(pose.yaw_rad),
+                    ]
+                ]
+            )
         )
-        self.rec.log("world/robot", rr.Points2D(c, radii=self.radius_px(robot_radius_m), colors=(30, 60, 230)))
+        self.rec.log(
+            "world/robot", rr.Points2D(c, radii=self.radius_px(robot_radius_m), colors=(30, 60, 230))
+        )
         self.rec.log("world/robot/heading", rr.LineStrips2D([np.vstack([c, tip])], colors=(30, 60, 230)))
         self.rec.log("metrics/v_mps", rr.Scalars(pose.v_mps))
 
@@ -139,7 +147,9 @@ class MissionLogger:
 
     def log_areas(self, areas: m.DynamicAreas) -> None:
         for dense, name, rgb in ((True, "dense", DENSE_RGB), (False, "non_dense", NON_DENSE_RGB)):
-            strips = [self.px(p) for p, d in zip(areas.polygons, areas.dense, strict=True) if bool(d) == dense]
+            strips = [
+                self.px(p) for p, d in zip(areas.polygons, areas.dense, strict=True) if bool(d) == dense
+            ]
             self.rec.log(f"world/dynamic_areas/{name}", rr.LineStrips2D(strips, radii=1.0, colors=rgb))
 
     def log_observed(self, remaining: np.ndarray) -> None:
@@ -151,13 +161,19 @@ class MissionLogger:
         if goal.has_goal:
             self.rec.log(
                 "world/planner/goal",
-                rr.Points2D(self.px(np.array([[goal.x_m, goal.y_m]])), radii=4.0, colors=(255, 0, 200),
-                            labels=[goal.reason]),
+                rr.Points2D(
+                    self.px(np.array([[goal.x_m, goal.y_m]])),
+                    radii=4.0,
+                    colors=(255, 0, 200),
+                    labels=[goal.reason],
+                ),
             )
         else:
             self.rec.log("world/planner/goal", rr.Clear(recursive=False))
         if path.replanned:
-            self.rec.log("world/planner/path", rr.LineStrips2D([self.px(path.points_xy)], colors=(30, 60, 230)))
+            self.rec.log(
+                "world/planner/path", rr.LineStrips2D([self.px(path.points_xy)], colors=(30, 60, 230))
+            )
             self.rec.log("metrics/planning_ms", rr.Scalars(path.planning_ms))
         self.rec.log("metrics/monitored_ratio", rr.Scalars(status.monitored_ratio))
 
@@ -173,5 +189,10 @@ class MissionLogger:
 def _rectangle(person: np.ndarray) -> np.ndarray:
     x, y, yaw, length, width = person[:5]
     c, s = np.cos(yaw), np.sin(yaw)
-    corners = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1], [1, 1]], dtype=np.float64) * [length / 2, width / 2]
-    return np.stack([x + c * corners[:, 0] - s * corners[:, 1], y + s * corners[:, 0] + c * corners[:, 1]], axis=1)
+    corners = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1], [1, 1]], dtype=np.float64) * [
+        length / 2,
+        width / 2,
+    ]
+    return np.stack(
+        [x + c * corners[:, 0] - s * corners[:, 1], y + s * corners[:, 0] + c * corners[:, 1]], axis=1
+    )
