@@ -8,7 +8,16 @@ from pathlib import Path
 
 import numpy as np
 
+from common.errors import UserInputError
 from common.mission.runner import MissionResult, run_mission
+
+
+def prepare_out_dir(out: Path) -> None:
+    """Create the output folder before any work, so a bad --out fails at once as a user error."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserInputError(f"cannot create the output folder '{out}': {exc.strerror or exc}") from None
 
 
 def write_outputs(result: MissionResult, out: Path) -> None:
@@ -48,6 +57,7 @@ def run_mission_command(args: argparse.Namespace) -> int:
     from services.cli import mission_config_from_args, print_summary
 
     cfg = mission_config_from_args(args)
+    prepare_out_dir(args.out)
     observers = ()
     if not args.no_rrd or args.connect:
         from services.viz.mission_observer import RerunMissionObserver
@@ -68,6 +78,7 @@ def run_offline_command(args: argparse.Namespace) -> int:
     from common.robot import RobotConfig
     from services.viz.figures import offline_figure
 
+    prepare_out_dir(args.out)
     scenario = load_scenario(args.map)
     plan = build_offline_plan(scenario.grid, robot=RobotConfig(), cfg=OfflineConfig())
     args.out.mkdir(parents=True, exist_ok=True)

@@ -43,6 +43,11 @@ class MissionConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.map, str) or not self.map:
             raise ConfigError("map must be a scenario name or a file path")
+        for name in ("strategy", "follower"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise ConfigError(f"{name} must be a non-empty name, got {getattr(self, name)!r}")
+        if not isinstance(self.robot, RobotConfig):
+            raise ConfigError(f"robot must be a RobotConfig, got {self.robot!r}")
         if self.obstacles is not None and (
             not isinstance(self.obstacles, int) or isinstance(self.obstacles, bool) or self.obstacles < 0
         ):
@@ -67,7 +72,9 @@ class MissionConfig:
             raise ConfigError(f"projection must be >= 0 seconds, got {self.projection_s!r}")
         if self.visibility_range_m is not None and not _positive(self.visibility_range_m):
             raise ConfigError(f"visibility range must be a positive number, got {self.visibility_range_m!r}")
-        if self.start is not None and (len(self.start) != 3 or not all(_finite(v) for v in self.start)):
+        if self.start is not None and (
+            not isinstance(self.start, tuple) or len(self.start) != 3 or not all(_finite(v) for v in self.start)
+        ):
             raise ConfigError(f"start must be three finite numbers x, y, yaw, got {self.start!r}")
 
     # -- (de)serialisation: the mission config travels as JSON to every service ---------------

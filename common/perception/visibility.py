@@ -138,12 +138,18 @@ def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: flo
     lp = scan.laser_pose(pose)
     res = grid.resolution_m
     g = grid.grid_from_world(np.array([[lp.x_m, lp.y_m]]))[0]  # (col, row) continuous
-    r_cells = range_m / res
     h, w = grid.shape
-    c0 = max(math.floor(g[0] - r_cells), 0)
-    c1 = min(math.ceil(g[0] + r_cells) + 1, w)
-    r0 = max(math.floor(g[1] - r_cells), 0)
-    r1 = min(math.ceil(g[1] + r_cells) + 1, h)
+    a0, inc, free = _normalised_beams(scan, range_m)
+    # The visible region is the star polygon of the beam end points around the laser: its bbox is
+    # the bbox of those points (much smaller than the range disc inside rooms).
+    bearing = lp.yaw_rad - grid.origin_yaw_rad + a0 + inc * np.arange(n)
+    reach = (free + res) / res
+    ex_g = np.concatenate([[g[0]], g[0] + reach * np.cos(bearing)])
+    ey_g = np.concatenate([[g[1]], g[1] + reach * np.sin(bearing)])
+    c0 = max(math.floor(ex_g.min()) - 1, 0)
+    c1 = min(math.ceil(ex_g.max()) + 2, w)
+    r0 = max(math.floor(ey_g.min()) - 1, 0)
+    r1 = min(math.ceil(ey_g.max()) + 2, h)
     if c1 <= c0 or r1 <= r0:
         return VisibleRegion.empty(grid)
 
@@ -154,7 +160,6 @@ def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: flo
     EY = ey[:, None]
     dist = np.sqrt(EX * EX + EY * EY)  # [h, w] float32
 
-    a0, inc, free = _normalised_beams(scan, range_m)
     full_circle = inc * n >= _TWO_PI - 1e-9
     # Bearings are measured from the centre of the sweep so that atan2's branch cut lies
     # behind the laser (no float modulo needed): k = fractional beam index + 0.5, and the

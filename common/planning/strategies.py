@@ -5,10 +5,13 @@ FMM wavefront, 0 = impassable) and a goal. The low-level path is then always the
 descent on that F (Sec. 7.2.2), and the follower is chosen separately.
 
 - ``mada``: dynamic areas in the velocity map of eq. (6) + the high-level planner (Sec. 7).
+- ``greedy``: the closest frontier by FMM travel time, no dynamic areas (``baselines``).
+- ``madp``: MADA with whole partitions as dynamic areas (``baselines``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -40,6 +43,15 @@ class WorldView:
 class StrategyConfig:
     visibility_range_m: float  # r_v, metres
     safety_factor: float = 1.5  # safety distance in robot radii (Sec. 8.2.3)
+    o_th: float = 0.10  # occupancy threshold O_th as a fraction (MADP partition density), dimensionless
+    madp_min_share: float = 0.25  # MADP: a partition with this share of an area's cells is dynamic, fraction
+
+    def __post_init__(self) -> None:
+        for name in ("o_th", "madp_min_share"):
+            v = getattr(self, name)
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and 0 <= v <= 1
+            if not ok:
+                raise ConfigError(f"strategy.{name} must be a fraction in [0, 1], got {v!r}")
 
 
 class Strategy(Protocol):
@@ -85,8 +97,23 @@ class MadaStrategy:
 
 StrategyFactory = Callable[..., Strategy]
 
+
+def _greedy(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
+    from common.planning.baselines import GreedyStrategy  # baselines imports this module
+
+    return GreedyStrategy(plan, robot=robot, cfg=cfg)
+
+
+def _madp(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
+    from common.planning.baselines import MadpStrategy  # baselines imports this module
+
+    return MadpStrategy(plan, robot=robot, cfg=cfg)
+
+
 STRATEGIES: dict[str, StrategyFactory] = {
     "mada": MadaStrategy,
+    "greedy": _greedy,
+    "madp": _madp,
 }
 
 
