@@ -4,6 +4,7 @@
     mada offline   the offline partition and graph of a map (offline.png, offline.json)
     mada up        the same mission as separate processes over Zenoh (see services/launcher.py)
     mada bench     planning-cycle and whole-mission timings
+    mada sweep     an experiment grid of missions: runs.jsonl, results.csv, box plots, report.md
 
 User errors (bad map, bad option) print one line on stderr and exit with code 2.
 """
@@ -129,6 +130,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="measure planning-cycle and whole-mission timings")
     p.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
+
+    p = sub.add_parser("sweep", help="run an experiment grid of missions (paper Sec. 8.2, see experiments/)")
+    p.add_argument("experiment", type=Path, help="experiment TOML (see experiments/README.md)")
+    p.add_argument("--jobs", type=_non_negative_int, default=None,
+                   help="parallel missions (default: CPU count)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: out/sweeps/<experiment>)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--scheduler", default=None, help="dask scheduler address, with --executor dask")
+    p.add_argument("--max-runs", type=_non_negative_int, default=None,
+                   help="only the first K runs (smoke tests)")
     return parser
 
 
@@ -151,6 +162,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from services.bench import run_bench_command
 
             return run_bench_command(args)
+        if args.command == "sweep":
+            from services.sweep import run_sweep_command
+
+            return run_sweep_command(args)
     except UserInputError as exc:
         sys.stderr.write(f"mada: error: {exc}\n")
         return EXIT_USAGE

@@ -41,9 +41,9 @@ def write_outputs(result: MissionResult, out: Path) -> None:
         area_dense=[bool(a.dense) for a in per.areas],
         track_points_xy=np.vstack(tracks) if tracks else np.zeros((0, 2)),
         title=(
-            f"{s['map']} · {s['strategy']} · {s['obstacles']} {s['obstacle_speed']} people · seed {s['seed']}\n"
-            f"{s['end_reason']} · monitored {100 * s['monitored_ratio']:.1f} % · path {s['path_length_m']:.1f} m"
-            f" · {s['mission_time_s']:.0f} s"
+            f"{s['map']} · {s['strategy']} · {s['obstacles']} {s['obstacle_speed']} people"
+            f" · seed {s['seed']}\n{s['end_reason']} · monitored {100 * s['monitored_ratio']:.1f} %"
+            f" · path {s['path_length_m']:.1f} m · {s['mission_time_s']:.0f} s"
         ),
     )
 
@@ -62,7 +62,8 @@ def run_mission_command(args: argparse.Namespace) -> int:
     if not args.no_rrd or args.connect:
         from services.viz.mission_observer import RerunMissionObserver
 
-        observers = (RerunMissionObserver(None if args.connect else args.out / "mission.rrd", connect=args.connect),)
+        rrd = None if args.connect else args.out / "mission.rrd"
+        observers = (RerunMissionObserver(rrd, connect=args.connect),)
     result = run_mission(cfg, observers=observers)
     write_outputs(result, args.out)
     if args.quiet:
@@ -87,6 +88,7 @@ def run_offline_command(args: argparse.Namespace) -> int:
     n = int(plan.partitions.points_xy.shape[0])
     print(
         f"{scenario.name}: {n} partitions, {len(plan.graph.edges)} edges, "
-        f"offline {plan.timings_s.get('total', float('nan')):.2f} s; wrote {args.out}/offline.png and offline.json"
+        f"offline {plan.timings_s.get('total', float('nan')):.2f} s;"
+        f" wrote {args.out}/offline.png and offline.json"
     )
     return 0

@@ -199,9 +199,9 @@ class Experiment:
                 known = {_canon(v) for v in grid[key]}
                 for value in accepted:
                     if _canon(value) not in known:
-                        raise ConfigError(f"{self.source}: finding selects {key} = {value!r}, not a grid value")
+                        raise ConfigError(f"{self.source}: selects {key} = {value!r}, not in the grid")
             elif key not in self.base:
-                raise ConfigError(f"{self.source}: finding selects {key!r}, which is neither a grid nor a base key")
+                raise ConfigError(f"{self.source}: finding selects {key!r}, not a grid or base key")
 
 
 @dataclass(frozen=True)
@@ -215,7 +215,8 @@ class RunSpec:
         return MissionConfig.from_dict(dict(self.config))
 
     def to_json(self) -> dict:
-        return {"run_id": self.run_id, "seed": self.seed, "params": dict(self.params), "config": dict(self.config)}
+        return {"run_id": self.run_id, "seed": self.seed, "params": dict(self.params),
+                "config": dict(self.config)}
 
 
 # -- parsing --------------------------------------------------------------------------------------
@@ -235,7 +236,8 @@ def parse_experiment(data: Mapping[str, Any], *, source: str = "<experiment>") -
     """An `Experiment` from the parsed TOML table ``data``."""
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
-        raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; expected {', '.join(sorted(_TOP_KEYS))}")
+        expected = ", ".join(sorted(_TOP_KEYS))
+        raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; expected {expected}")
     if "name" not in data:
         raise ConfigError(f"{source}: name is required")
     for key in ("name", "description", "figure"):
@@ -266,7 +268,7 @@ def parse_experiment(data: Mapping[str, Any], *, source: str = "<experiment>") -
 def _parse_seeds(spec: Any, source: str) -> tuple[int, ...]:
     if isinstance(spec, list):
         if not spec or not all(_is_int(s) and s >= 0 for s in spec):
-            raise ConfigError(f"{source}: seeds must be a non-empty list of non-negative integers, got {spec!r}")
+            raise ConfigError(f"{source}: seeds must be a non-empty list of integers >= 0, got {spec!r}")
         return tuple(spec)
     if isinstance(spec, dict):
         if set(spec) != {"start", "count"}:
@@ -375,7 +377,7 @@ def expand_runs(exp: Experiment, *, presets: PresetLookup | None = None) -> list
             rid = run_id_of(config)
             if rid in where_of:
                 raise ConfigError(
-                    f"{exp.source}: grid points {where_of[rid]} and {params} give the same mission (seed {seed})"
+                    f"{exp.source}: grid points {where_of[rid]} and {params} are the same mission"
                 )
             where_of[rid] = params
             runs.append(RunSpec(rid, seed, MappingProxyType({k: _thaw(v) for k, v in params.items()}),
@@ -398,7 +400,8 @@ def _resolve_preset(overrides: dict, lookup: PresetLookup, source: str) -> int:
         raise ConfigError(f"{source}: cannot resolve obstacles = {label!r}: {exc}") from None
     if label not in table:
         raise ConfigError(
-            f"{source}: obstacles = {label!r} is not a preset of scenario {map_name!r} ({', '.join(sorted(table))})"
+            f"{source}: obstacles = {label!r} is not a preset of scenario {map_name!r} "
+            f"({', '.join(sorted(table))})"
         )
     return int(table[label])
 

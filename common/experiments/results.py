@@ -300,8 +300,8 @@ def render_report(
         lines += [exp.description, ""]
     lines += [
         f"Runs: {len(runs)} planned, {ok} finished, {failed} failed, {len(runs) - len(mine)} missing. "
-        f"Grid: {', '.join(f'{k} = {list(v)}' for k, v in exp.grid) or 'none'}; seeds {exp.seeds[0]}..{exp.seeds[-1]} "
-        f"({len(exp.seeds)}).",
+        f"Grid: {', '.join(f'{k} = {list(v)}' for k, v in exp.grid) or 'none'}; "
+        f"seeds {exp.seeds[0]}..{exp.seeds[-1]} ({len(exp.seeds)}).",
         "",
     ]
     if exp.findings:
@@ -315,8 +315,8 @@ def render_report(
             out = evaluate_finding(c, exp, runs, records)
             factor = f"{c.factor:g} × " if c.factor != 1.0 else ""
             ours = (
-                f"{c.stat} {c.metric}: {_describe_selector(c.lhs)} {_fmt_metric(c.metric, out.lhs)} (n={out.n_lhs}) "
-                f"{c.op} {factor}{_describe_selector(c.rhs)}"
+                f"{c.stat} {c.metric}: {_describe_selector(c.lhs)} {_fmt_metric(c.metric, out.lhs)} "
+                f"(n={out.n_lhs}) {c.op} {factor}{_describe_selector(c.rhs)}"
                 + (f" {_fmt_metric(c.metric, out.rhs)} (n={out.n_rhs})" if isinstance(c.rhs, Mapping) else "")
                 + (f", tolerance {_fmt_metric(c.metric, c.tolerance)}" if c.tolerance else "")
             )
@@ -334,7 +334,8 @@ def render_report(
         lines += ["## Failed runs", ""]
         for rid, rec in fails:
             first = (rec.get("error") or "").strip().splitlines()
-            lines.append(f"- `{rid}` {rec.get('params')} seed {rec.get('seed')}: {first[-1] if first else '?'}")
+            last = first[-1] if first else "?"
+            lines.append(f"- `{rid}` {rec.get('params')} seed {rec.get('seed')}: {last}")
         lines.append("")
     return "\n".join(lines)
 

@@ -53,7 +53,9 @@ class MissionConfig:
         ):
             raise ConfigError(f"obstacles must be a non-negative integer, got {self.obstacles!r}")
         if self.obstacle_speed not in OBSTACLE_SPEEDS:
-            raise ConfigError(f"obstacle speed must be one of {', '.join(OBSTACLE_SPEEDS)}, got {self.obstacle_speed!r}")
+            raise ConfigError(
+                f"obstacle speed must be one of {', '.join(OBSTACLE_SPEEDS)}, got {self.obstacle_speed!r}"
+            )
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise ConfigError(f"seed must be a non-negative integer, got {self.seed!r}")
         for name in ("max_time_s", "dt_s", "replan_period_s", "blocked_wait_s", "stuck_window_s"):
@@ -67,13 +69,15 @@ class MissionConfig:
         if not (_finite(self.safety_factor) and self.safety_factor >= 0.0):
             raise ConfigError(f"safety-factor must be >= 0, got {self.safety_factor!r}")
         if self.memory_mode not in MEMORY_MODES:
-            raise ConfigError(f"memory mode must be one of {', '.join(MEMORY_MODES)}, got {self.memory_mode!r}")
+            raise ConfigError(
+                f"memory mode must be one of {', '.join(MEMORY_MODES)}, got {self.memory_mode!r}"
+            )
         if not (_finite(self.projection_s) and self.projection_s >= 0.0):
             raise ConfigError(f"projection must be >= 0 seconds, got {self.projection_s!r}")
         if self.visibility_range_m is not None and not _positive(self.visibility_range_m):
             raise ConfigError(f"visibility range must be a positive number, got {self.visibility_range_m!r}")
-        if self.start is not None and (
-            not isinstance(self.start, tuple) or len(self.start) != 3 or not all(_finite(v) for v in self.start)
+        if self.start is not None and not (
+            isinstance(self.start, tuple) and len(self.start) == 3 and all(_finite(v) for v in self.start)
         ):
             raise ConfigError(f"start must be three finite numbers x, y, yaw, got {self.start!r}")
 
@@ -112,7 +116,12 @@ class MissionConfig:
 
 
 def _finite(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int too large for a float (JSON can carry one)
+        return False
 
 
 def _positive(value: object) -> bool:

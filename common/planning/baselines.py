@@ -17,9 +17,10 @@ closest non-observed cell"):
   doubles until a candidate is reached (exact for every cell it reaches); goal = argmin D_r;
 - hysteresis: the goal is kept while one of the frontier cells it was chosen for is still unseen
   and the goal stays reachable, unless forced;
-- arrival (robot within ``goal_tolerance_m``): the standpoint becomes tried; remaining cells whose
-  standpoint is tried and that are 8-connected through such cells to the frontier are discarded
-  (they stay unseen from the closest place the robot can stand), so the frontier never repeats.
+- arrival (robot within ``goal_tolerance_m``): the goal and the C-space cells within that tolerance
+  of it become tried standpoints; remaining cells whose standpoint is tried and that are
+  8-connected through such cells to the frontier are discarded (they stay unseen from the closest
+  place the robot can stand), so the frontier never repeats.
 
 MADP (Sec. 8.1.3, 8.3): "exactly identical to MADA except for using a different approach to
 construct dynamic areas: ... the entire partition is considered dynamic". Each dynamic area is
@@ -97,6 +98,7 @@ class GreedyStrategy:
         h, w = self._shape
         self._res = float(grid.resolution_m)
         self._free = np.asarray(grid.free, dtype=bool)
+        self._cspace = np.asarray(plan.cspace_free, dtype=bool)
         near = np.asarray(plan.nearest_cspace_rc, dtype=np.int64)
         self._near_flat = (near[..., 0] * w + near[..., 1]).ravel()
         self._labels_flat = np.asarray(plan.partitions.labels, dtype=np.int64).ravel()
@@ -150,7 +152,7 @@ class GreedyStrategy:
             if not rem_flat[g.target_flat].any():
                 g = None  # its frontier cells were seen: the frontier moved on
             elif math.hypot(robot_xy[0] - g.xy[0], robot_xy[1] - g.xy[1]) <= self._cfg.goal_tolerance_m:
-                self._tried[g.flat] = True  # arrived and still unseen: discarded below
+                self._mark_tried(g.rc)  # arrived and still unseen: discarded below
                 g = None
             else:
                 return self._decision(g, "kept", rem_flat, comp_ok, discard)
@@ -185,6 +187,16 @@ class GreedyStrategy:
         return self._decision(goal, "new", rem_flat, comp_ok, discard)
 
     # -- internals -------------------------------------------------------------------------
+    def _mark_tried(self, rc: tuple[int, int]) -> None:
+        """The goal and every C-space cell within the goal tolerance of it are visited standpoints."""
+        h, w = self._shape
+        k = math.floor(self._cfg.goal_tolerance_m / self._res + 1e-9)
+        r0, r1, c0, c1 = max(0, rc[0] - k), min(h, rc[0] + k + 1), max(0, rc[1] - k), min(w, rc[1] + k + 1)
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        near = ((rr - rc[0]) ** 2 + (cc - rc[1]) ** 2 <= k * k) & self._cspace[r0:r1, c0:c1]
+        self._tried[(rr[near] * w + cc[near]).ravel()] = True
+        self._tried[rc[0] * w + rc[1]] = True
+
     def _frontier(self, rem_flat: np.ndarray) -> np.ndarray:
         """Flat indices of the remaining cells 8-adjacent to a free, non-remaining cell."""
         rem = rem_flat.reshape(self._shape)

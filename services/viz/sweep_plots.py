@@ -11,11 +11,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from common.experiments.grid import METRICS, PLOT_METRICS  # noqa: E402
-from common.experiments.results import GroupValues  # noqa: E402
+from common.experiments.grid import METRICS, PLOT_METRICS
+from common.experiments.results import GroupValues
 
 # Paper-like colours: Greedy red, MADP blue, MADA green; anything else from the tab10 cycle.
 STRATEGY_COLOURS = {"greedy": "#d62728", "madp": "#1f77b4", "mada": "#2ca02c"}
@@ -49,7 +49,9 @@ def sweep_figure(groups: Sequence[GroupValues], path: Path, *, title: str) -> Pa
             if vals.size == 0:
                 continue
             if m.rate:
-                ax.bar(x, vals.mean(), width=width * 0.9, color=face, edgecolor="black", linewidth=0.6)
+                share = float(vals.mean())
+                ax.bar(x, share, width=width * 0.9, color=face, edgecolor="black", linewidth=0.6)
+                ax.text(x, share + 1.5, f"{share:.0f}", ha="center", va="bottom", fontsize=7)
             else:
                 ax.boxplot(
                     vals, positions=[x], widths=width * 0.8, patch_artist=True, showmeans=True,
