@@ -122,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", default="robot", help="robot namespace of the keys")
     p.add_argument("--no-rrd", action="store_true", help="do not write recordings")
     p.add_argument("--timeout", type=_positive_float, default=3600.0, help="wall-clock limit, seconds")
+    p.add_argument("--realtime", action="store_true",
+                   help="real-time mode (the world runs at wall-clock speed; default: lockstep)")
 
     p = sub.add_parser("offline", help="draw the offline partition and graph of a map")
     p.add_argument("--map", default="small")

@@ -75,6 +75,8 @@ def run_up(args: argparse.Namespace) -> UpResult:
     common = ["--robot", robot, "--connect", endpoint, "--recordings", str(args.recordings)]
     if args.no_rrd:
         common.append("--no-rrd")
+    if getattr(args, "realtime", False):
+        common.append("--realtime")
     procs: dict[str, subprocess.Popen] = {}
     died: list[str] = []
     lost: list[str] = []

@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from services.runtime import Queue
+from services.runtime import Latest, Queue
 
 
 @dataclass(frozen=True)
@@ -63,3 +63,24 @@ class StepJoiner:
             msg = self._queues[name].take(timeout_s=min(remaining, 0.05))  # a condition wait, not a sleep
             if msg is not None:
                 self._buf[name][int(msg.step)] = msg
+
+
+class NewestInputs:
+    """Real-time mode: on each new message of ``trigger``, the newest message of every input.
+
+    Older messages are overwritten, never queued, so a slow stage never builds a backlog.
+    """
+
+    def __init__(self, latest: dict[str, Latest], *, trigger: str) -> None:
+        self._latest = latest
+        self._trigger = trigger
+
+    def next(self, timeout_s: float, *, stop=None) -> Joined | None:
+        msg = self._latest[self._trigger].take(timeout_s=timeout_s)
+        if msg is None:
+            return None
+        msgs = {name: rx.peek() for name, rx in self._latest.items() if name != self._trigger}
+        if any(v is None for v in msgs.values()):
+            return None  # an input has not arrived yet
+        msgs[self._trigger] = msg
+        return Joined(int(msg.step), msgs, duplicate=False)

@@ -155,12 +155,19 @@ class Latest(Generic[M]):
         self._seq = 0  # messages received
         self._taken = 0  # value of _seq when the consumer last took
         self._closed = False
+        self._t_last = -math.inf  # time.monotonic() of the newest message
 
     def _offer(self, msg: M) -> None:
         with self._cond:
             self._msg = msg
             self._seq += 1
+            self._t_last = time.monotonic()
             self._cond.notify_all()
+
+    def age_s(self) -> float:
+        """Wall-clock seconds since the newest message arrived (inf before the first): watchdogs."""
+        with self._cond:
+            return time.monotonic() - self._t_last
 
     def _close(self) -> None:
         with self._cond:

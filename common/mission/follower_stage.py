@@ -17,8 +17,15 @@ class FollowerStage:
         self._dt_s = dt_s
         self._path_xy = np.zeros((0, 2))
 
+    def stop(self, pose_in: m.Pose) -> m.CmdVel:
+        """Zero velocity (watchdog: the path or the pose is too old to follow)."""
+        self._follower.reset()
+        return m.CmdVel(stamp_s=pose_in.stamp_s, step=pose_in.step, v_mps=0.0, w_rps=0.0)
+
     def update(self, pose_in: m.Pose, path_in: m.Path, obstacles: m.Obstacles) -> m.CmdVel:
-        if path_in.replanned:
+        # a new path (its content, not only the replanned flag: in real-time mode the message that
+        # carried the flag may have been superseded) restarts the follower's progress along it
+        if path_in.replanned or not np.array_equal(path_in.points_xy, self._path_xy):
             self._follower.reset()
             self._path_xy = path_in.points_xy
         v, w = self._follower.command(

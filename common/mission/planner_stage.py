@@ -129,6 +129,21 @@ class PlannerStage:
         )
         return PlannerOutput(goal_msg, path_msg, status, discarded)
 
+    @staticmethod
+    def merge_observed(deltas: list[m.ObservedDelta]) -> m.ObservedDelta:
+        """Several observed deltas as one (real-time mode: none may be dropped)."""
+        last = deltas[-1]
+        if len(deltas) == 1:
+            return last
+        return m.ObservedDelta(
+            stamp_s=last.stamp_s,
+            step=last.step,
+            cells_flat=np.concatenate([d.cells_flat for d in deltas]),
+            discarded_flat=np.concatenate([d.discarded_flat for d in deltas]),
+            observed_count=last.observed_count,
+            target_count=last.target_count,
+        )
+
     # -- internals -----------------------------------------------------------------------
     def _apply_observed(self, delta: m.ObservedDelta) -> None:
         self.observed.mark_observed(delta.cells_flat)

@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import argparse
 import threading
+import time
+
+import numpy as np
 from collections.abc import Sequence
 
 from common import messages as m
@@ -19,7 +22,10 @@ NAME = "follower"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    del p  # no options of its own
+    p.add_argument("--pose-timeout", type=float, default=0.5,
+                   help="real-time watchdog: zero velocity when the pose is older than this, s")
+    p.add_argument("--path-timeout", type=float, default=2.0,
+                   help="real-time watchdog: zero velocity when the path is older than this, s")
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
@@ -28,17 +34,24 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     setup, cfg = net.setup, net.setup.cfg
     stage = FollowerStage(setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s)
     pub_cmd = node.publisher(keys.cmd_vel, msg_type=m.CmdVel)
-    joiner = StepJoiner(
-        {
-            "pose": node.queue(keys.pose, m.Pose, maxlen=256),
-            "path": node.queue(keys.path, m.Path, maxlen=256),
-            "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
-        }
-    )
+    if args.realtime:
+        pose_rx, path_rx = node.latest(keys.pose, m.Pose), node.latest(keys.path, m.Path)
+        obs_rx = node.latest(keys.obstacles, m.Obstacles)
+    else:
+        joiner = StepJoiner(
+            {
+                "pose": node.queue(keys.pose, m.Pose, maxlen=256),
+                "path": node.queue(keys.path, m.Path, maxlen=256),
+                "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
+            }
+        )
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
     node.announce()
 
     rec = open_service_recording(args, net.mission_id, NAME)
+    if args.realtime:
+        _run_realtime(args, cfg.dt_s, stage, pub_cmd, pose_rx, path_rx, obs_rx, end, stop, rec)
+        return 0
     cache: dict[int, m.CmdVel] = {}
     while not stop.is_set() and end.peek() is None:
         joined = joiner.next(0.25, stop=stop)
@@ -52,17 +65,43 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             cache[k] = cmd
             cache.pop(k - 8, None)
             if rec is not None:
-                import rerun as rr
-
-                rec.set_time("step", sequence=k)
-                rec.set_time("sim_time", duration=cmd.stamp_s)
-                rec.log("metrics/cmd/v_mps", rr.Scalars(cmd.v_mps))
-                rec.log("metrics/cmd/w_rps", rr.Scalars(cmd.w_rps))
+                _log_cmd(rec, cmd)
         if cmd is not None:
             pub_cmd.put(cmd)
     if rec is not None:
         rec.flush()
     return 0
+
+
+def _run_realtime(args, dt_s, stage, pub_cmd, pose_rx, path_rx, obs_rx, end, stop, rec) -> None:
+    """A command every dt_s from the newest pose, path and obstacles; zero when either is stale."""
+    empty = m.Obstacles(stamp_s=0.0, step=0, track_ids=np.zeros(0, np.int64), positions_xy=np.zeros((0, 2)),
+                        velocities_xy=np.zeros((0, 2)), radii_m=np.zeros(0), visible=np.zeros(0, bool),
+                        alive=np.zeros(0, bool), points_xy=np.zeros((0, 2)))
+    next_t = time.monotonic()
+    while not stop.is_set() and end.peek() is None:
+        pose, path = pose_rx.peek(), path_rx.peek()
+        if pose is not None:
+            if path is None or pose_rx.age_s() > args.pose_timeout or path_rx.age_s() > args.path_timeout:
+                cmd = stage.stop(pose)  # watchdog: never drive on stale data
+            else:
+                cmd = stage.update(pose, path, obs_rx.peek() or empty)
+            pub_cmd.put(cmd)
+            if rec is not None:
+                _log_cmd(rec, cmd)
+        next_t += dt_s
+        stop.wait(max(0.0, next_t - time.monotonic()))  # the control rate, not a synchronisation
+    if rec is not None:
+        rec.flush()
+
+
+def _log_cmd(rec, cmd: m.CmdVel) -> None:
+    import rerun as rr
+
+    rec.set_time("step", sequence=cmd.step)
+    rec.set_time("sim_time", duration=cmd.stamp_s)
+    rec.log("metrics/cmd/v_mps", rr.Scalars(cmd.v_mps))
+    rec.log("metrics/cmd/w_rps", rr.Scalars(cmd.w_rps))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 from common import messages as m
 from common.mission.perception_stage import PerceptionOutput, PerceptionStage
-from services.lockstep import StepJoiner
+from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
 from services.service_base import fetch_setup, open_service_recording, service_main
 
@@ -41,12 +41,14 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     pub_obs = node.publisher(keys.obstacles, msg_type=m.Obstacles)
     pub_areas = node.publisher(keys.dynamic_areas, msg_type=m.DynamicAreas)
     pub_seen = node.publisher(keys.observed, msg_type=m.ObservedDelta)
-    joiner = StepJoiner(
-        {
-            "scan": node.queue(keys.scan, m.Scan, maxlen=256),
-            "pose": node.queue(keys.pose, m.Pose, maxlen=256),
-        }
-    )
+    if args.realtime:
+        inputs = NewestInputs(
+            {"scan": node.latest(keys.scan, m.Scan), "pose": node.latest(keys.pose, m.Pose)}, trigger="scan"
+        )
+    else:
+        inputs = StepJoiner(
+            {"scan": node.queue(keys.scan, m.Scan, maxlen=256), "pose": node.queue(keys.pose, m.Pose, maxlen=256)}
+        )
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
     node.announce()
 
@@ -59,7 +61,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     cache: dict[int, PerceptionOutput] = {}
 
     while not stop.is_set() and end.peek() is None:
-        joined = joiner.next(0.25, stop=stop)
+        joined = inputs.next(0.25, stop=stop)
         if joined is None:
             continue
         k = joined.step

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import argparse
 import threading
+
+import numpy as np
 from collections.abc import Sequence
 
 from common import messages as m
 from common.mission.planner_stage import PlannerOutput, PlannerStage
-from services.lockstep import StepJoiner
+from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
 from services.service_base import fetch_setup, open_service_recording, service_main
 
@@ -31,14 +33,25 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     pub_goal = node.publisher(keys.goal, msg_type=m.Goal)
     pub_path = node.publisher(keys.path, msg_type=m.Path)
     pub_status = node.publisher(keys.mission_status, msg_type=m.MissionStatus)
-    joiner = StepJoiner(
-        {
-            "pose": node.queue(keys.pose, m.Pose, maxlen=256),
-            "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
-            "areas": node.queue(keys.dynamic_areas, m.DynamicAreas, maxlen=256),
-            "observed": node.queue(keys.observed, m.ObservedDelta, maxlen=256),
-        }
-    )
+    observed_q = node.queue(keys.observed, m.ObservedDelta, maxlen=4096)
+    if args.realtime:  # newest pose / obstacles / areas, every observed delta (none may be lost)
+        inputs = NewestInputs(
+            {
+                "areas": node.latest(keys.dynamic_areas, m.DynamicAreas),
+                "pose": node.latest(keys.pose, m.Pose),
+                "obstacles": node.latest(keys.obstacles, m.Obstacles),
+            },
+            trigger="areas",
+        )
+    else:
+        inputs = StepJoiner(
+            {
+                "pose": node.queue(keys.pose, m.Pose, maxlen=256),
+                "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
+                "areas": node.queue(keys.dynamic_areas, m.DynamicAreas, maxlen=256),
+                "observed": observed_q,
+            }
+        )
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
     node.announce()
 
@@ -52,10 +65,16 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     cache: dict[int, PlannerOutput] = {}
 
     while not stop.is_set() and end.peek() is None:
-        joined = joiner.next(0.25, stop=stop)
+        joined = inputs.next(0.25, stop=stop)
         if joined is None:
             continue
         k, msgs = joined.step, joined.msgs
+        if args.realtime:
+            deltas = observed_q.drain()
+            msgs["observed"] = stage.merge_observed(deltas) if deltas else m.ObservedDelta(
+                stamp_s=msgs["areas"].stamp_s, step=k, cells_flat=np.zeros(0, np.int64),
+                discarded_flat=np.zeros(0, np.int64), observed_count=0, target_count=0,
+            )
         if joined.duplicate:
             out = cache.get(k)
         else:

@@ -45,6 +45,8 @@ def configure(p: argparse.ArgumentParser) -> None:
         help="services that must be alive before the first step (comma-separated)",
     )
     p.add_argument("--resend", type=float, default=2.0, help="seconds before a step is published again")
+    p.add_argument("--cmd-timeout", type=float, default=0.5,
+                   help="real-time mode: the robot stops when no command arrived for this long, s")
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
@@ -67,6 +69,10 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     status_q = node.queue(keys.mission_status, m.MissionStatus, maxlen=256)
     path_q = node.queue(keys.path, m.Path, maxlen=256)
     joiner = StepJoiner({"cmd": cmd_q, "status": status_q})
+    newest = None
+    if args.realtime:
+        newest = (node.latest(keys.cmd_vel, m.CmdVel), node.latest(keys.mission_status, m.MissionStatus),
+                  node.latest(keys.path, m.Path))
 
     log = None
     rec = open_service_recording(args, mission_id, NAME)
@@ -87,43 +93,10 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     wall0 = time.perf_counter()
     side = SimulationSide(setup)
     planning_ms: list[float] = []
-    while side.end_reason is None:
-        if stop.is_set():
-            side.end_reason = "stopped"
-            break
-        sensed = side.sense()
-        k = sensed.pose.step
-        _publish(pub_clock, pub_pose, pub_scan, sensed)
-        if log is not None:
-            log.set_time(k, sensed.pose.stamp_s)
-            log.log_pose(sensed.pose, resolved.robot.radius_m)
-            if k % 5 == 0:
-                log.log_scan(sensed.scan, sensed.pose)
-            log.log_people_truth(side.sim.people())
-            log.log_clearance(side.sim.person_clearance_m())
-        waited = 0.0
-        while True:
-            joined = joiner.next(args.resend, stop=stop)
-            if joined is None:
-                if stop.is_set():
-                    break
-                waited += args.resend
-                if waited >= args.step_timeout:
-                    alive = ", ".join(sorted(watch.alive())) or "none"
-                    raise UserInputError(
-                        f"no answer for step {k} within {args.step_timeout:.0f} s (alive: {alive})"
-                    )
-                _publish(pub_clock, pub_pose, pub_scan, sensed)
-                continue
-            if joined.step == k:
-                break
-        if joined is None:
-            side.end_reason = "stopped"
-            break
-        for p in path_q.drain():
-            if p.replanned:
-                planning_ms.append(p.planning_ms)
-        side.advance(joined.msgs["cmd"], joined.msgs["status"])
+    if args.realtime:
+        _run_realtime(args, side, newest, (pub_clock, pub_pose, pub_scan), planning_ms, log, stop)
+    else:
+        _run_lockstep(args, side, (pub_clock, pub_pose, pub_scan), joiner, path_q, planning_ms, log, watch, stop)
 
     summary = build_summary(
         side,
@@ -150,6 +123,84 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         f"mission {mission_id} ended: {summary['end_reason']}, monitored {summary['monitored_ratio']:.3f}"
     )
     return 0
+
+
+def _log_sensed(log, side: SimulationSide, sensed, robot_radius_m: float) -> None:
+    if log is None:
+        return
+    k = sensed.pose.step
+    log.set_time(k, sensed.pose.stamp_s)
+    log.log_pose(sensed.pose, robot_radius_m)
+    if k % 5 == 0:
+        log.log_scan(sensed.scan, sensed.pose)
+    log.log_people_truth(side.sim.people())
+    log.log_clearance(side.sim.person_clearance_m())
+
+
+def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, planning_ms, log, watch, stop) -> None:
+    """Step k+1 starts only once the command and the status of step k have arrived."""
+    pub_clock, pub_pose, pub_scan = pubs
+    radius = side.setup.cfg.robot.radius_m
+    while side.end_reason is None:
+        if stop.is_set():
+            side.end_reason = "stopped"
+            break
+        sensed = side.sense()
+        k = sensed.pose.step
+        _publish(pub_clock, pub_pose, pub_scan, sensed)
+        _log_sensed(log, side, sensed, radius)
+        waited = 0.0
+        while True:
+            joined = joiner.next(args.resend, stop=stop)
+            if joined is None:
+                if stop.is_set():
+                    break
+                waited += args.resend
+                if waited >= args.step_timeout:
+                    alive = ", ".join(sorted(watch.alive())) or "none"
+                    raise UserInputError(f"no answer for step {k} within {args.step_timeout:.0f} s (alive: {alive})")
+                _publish(pub_clock, pub_pose, pub_scan, sensed)
+                continue
+            if joined.step == k:
+                break
+        if joined is None:
+            side.end_reason = "stopped"
+            break
+        for p in path_q.drain():
+            if p.replanned:
+                planning_ms.append(p.planning_ms)
+        side.advance(joined.msgs["cmd"], joined.msgs["status"])
+
+
+def _run_realtime(args, side: SimulationSide, newest, pubs, planning_ms, log, stop) -> None:
+    """The world runs at wall-clock speed on the newest command; no command for a while = stop."""
+    pub_clock, pub_pose, pub_scan = pubs
+    cmd_rx, status_rx, path_rx = newest
+    dt = side.setup.cfg.dt_s
+    radius = side.setup.cfg.robot.radius_m
+    next_t = time.monotonic()
+    seen_paths = 0
+    while side.end_reason is None:
+        if stop.is_set():
+            side.end_reason = "stopped"
+            break
+        sensed = side.sense()
+        _publish(pub_clock, pub_pose, pub_scan, sensed)
+        _log_sensed(log, side, sensed, radius)
+        next_t += dt
+        stop.wait(max(0.0, next_t - time.monotonic()))  # the simulated clock runs at wall speed
+        cmd = cmd_rx.peek()
+        if cmd is None or cmd_rx.age_s() > args.cmd_timeout:  # watchdog: commands stopped
+            cmd = m.CmdVel(stamp_s=sensed.pose.stamp_s, step=sensed.pose.step, v_mps=0.0, w_rps=0.0)
+        status = status_rx.peek() or m.MissionStatus(
+            stamp_s=sensed.pose.stamp_s, step=sensed.pose.step, state="running", monitored_ratio=0.0, detail=""
+        )
+        path = path_rx.peek()
+        if path is not None and path_rx.received != seen_paths:
+            seen_paths = path_rx.received
+            if path.replanned:
+                planning_ms.append(path.planning_ms)
+        side.advance(cmd, status)
 
 
 def _publish(pub_clock, pub_pose, pub_scan, sensed) -> None:
