@@ -135,7 +135,8 @@ def run_up_command(args: argparse.Namespace) -> int:
     result = run_up(args)
     if result.summary is not None:
         print_summary(result.summary, out=args.out)
-        print(f"recordings: {result.recordings}/*.rrd  (open with: rerun {result.recordings}/*.rrd)")
+        if not args.no_rrd:
+            print(f"recordings: {result.recordings}/*.rrd  (open with: rerun {result.recordings}/*.rrd)")
     if result.died:
         print(f"mada up: services that died: {', '.join(result.died)}", file=sys.stderr)
     return result.exit_code

@@ -24,7 +24,7 @@ NAME = "follower"
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pose-timeout", type=float, default=0.5,
                    help="real-time watchdog: zero velocity when the pose is older than this, s")
-    p.add_argument("--path-timeout", type=float, default=2.0,
+    p.add_argument("--path-timeout", type=float, default=1.0,
                    help="real-time watchdog: zero velocity when the path is older than this, s")
 
 
@@ -50,7 +50,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
     rec = open_service_recording(args, net.mission_id, NAME)
     if args.realtime:
-        _run_realtime(args, cfg.dt_s, stage, pub_cmd, pose_rx, path_rx, obs_rx, end, stop, rec)
+        watch = node.watch_liveliness()  # a planner that dies (even SIGKILL) drops its token at once
+        _run_realtime(args, cfg.dt_s, stage, pub_cmd, (pose_rx, path_rx, obs_rx), watch, end, stop, rec)
         return 0
     cache: dict[int, m.CmdVel] = {}
     while not stop.is_set() and end.peek() is None:
@@ -73,8 +74,12 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     return 0
 
 
-def _run_realtime(args, dt_s, stage, pub_cmd, pose_rx, path_rx, obs_rx, end, stop, rec) -> None:
-    """A command every dt_s from the newest pose, path and obstacles; zero when either is stale."""
+def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> None:
+    """A command every dt_s from the newest pose, path and obstacles.
+
+    Watchdog: zero velocity when the pose or the path is stale or the planner is not alive.
+    """
+    pose_rx, path_rx, obs_rx = inputs
     empty = m.Obstacles(stamp_s=0.0, step=0, track_ids=np.zeros(0, np.int64), positions_xy=np.zeros((0, 2)),
                         velocities_xy=np.zeros((0, 2)), radii_m=np.zeros(0), visible=np.zeros(0, bool),
                         alive=np.zeros(0, bool), points_xy=np.zeros((0, 2)))
@@ -82,7 +87,8 @@ def _run_realtime(args, dt_s, stage, pub_cmd, pose_rx, path_rx, obs_rx, end, sto
     while not stop.is_set() and end.peek() is None:
         pose, path = pose_rx.peek(), path_rx.peek()
         if pose is not None:
-            if path is None or pose_rx.age_s() > args.pose_timeout or path_rx.age_s() > args.path_timeout:
+            stale = pose_rx.age_s() > args.pose_timeout or path_rx.age_s() > args.path_timeout
+            if path is None or stale or "planner" not in watch.alive():
                 cmd = stage.stop(pose)  # watchdog: never drive on stale data
             else:
                 cmd = stage.update(pose, path, obs_rx.peek() or empty)
