@@ -88,6 +88,8 @@ def run_up(args: argparse.Namespace) -> UpResult:
             argv = [sys.executable, "-m", f"services.{name}", *common]
             if name == "simulator":
                 argv += [*mission_argv(args), "--mission-id", mission_id, "--out", str(args.out)]
+            if name == "planner":
+                argv += ["--figure", str(args.out / "summary.png")]
             procs[name] = subprocess.Popen(argv, env=env)
         print(f"mada up: mission {mission_id} on {endpoint}; services {', '.join(SERVICES)}", flush=True)
         sim = procs["simulator"]

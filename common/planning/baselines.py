@@ -14,7 +14,7 @@ closest non-observed cell"):
 - each frontier cell is mapped to its nearest C-space cell (``plan.nearest_cspace_rc``), the
   standpoint the robot can reach; standpoints already visited ("tried") are not candidates;
 - D_r = ``skfmm.travel_time`` from the robot's cell over F, in a window with a narrow band that
-  doubles until a candidate is reached (exact for every cell it reaches); goal = argmin D_r;
+  double until the nearest candidate is certain (`_nearest_by_travel_time`); goal = argmin D_r;
 - hysteresis: the goal is kept while one of the frontier cells it was chosen for is still unseen
   and the goal stays reachable, unless forced;
 - arrival (robot within ``goal_tolerance_m``): the goal and the C-space cells within that tolerance
@@ -174,10 +174,10 @@ class GreedyStrategy:
         cand = cand[comp_ok[cand]]
         if src is None or cand.size == 0:
             return self._empty("none_reachable", self._blocked(rem_flat, comp_ok), discard)
-        t = _travel_time(speed, src, cand, resolution_m=self._res, order=self._cfg.fmm_order)
-        if not np.isfinite(t).any():  # cannot happen: comp_ok is the FMM's reach
+        k, _ = _nearest_by_travel_time(speed, src, cand, resolution_m=self._res, order=self._cfg.fmm_order)
+        if k < 0:  # cannot happen: comp_ok is the FMM's reach
             return self._empty("none_reachable", self._blocked(rem_flat, comp_ok), discard)
-        best = int(cand[int(np.argmin(t))])
+        best = int(cand[k])
         rc = divmod(best, w)
         xy = self._plan.grid.points_from_cells(np.array([rc]))[0]
         goal = _FrontierGoal(
@@ -274,25 +274,28 @@ def _source_cell(grid: Any, robot_xy: np.ndarray, passable: np.ndarray) -> tuple
     return (int(rr[i] + r0), int(cc[i] + c0))
 
 
-def _travel_time(
+def _nearest_by_travel_time(
     speed: np.ndarray, src_rc: tuple[int, int], cand_flat: np.ndarray, *, resolution_m: float, order: int = 2
-) -> np.ndarray:
-    """D_r from the robot (``skfmm.travel_time``, F <= 0 masked) at ``cand_flat``; inf where not reached.
+) -> tuple[int, float]:
+    """(index into ``cand_flat``, D_r) of the candidate of minimum FMM travel time from the robot.
 
-    A cell with D_r < t is at most t * max(F) metres away, so the FMM runs in the window of that radius
-    with ``narrow = t`` and is exact wherever it arrives; t starts at twice the straight-line time to
-    the nearest candidate at the mean speed and doubles until a candidate is reached (the whole map
-    once the window covers half of it).
+    D_r is ``skfmm.travel_time`` over F (F <= 0 masked) in a window around the robot with a narrow
+    band t. Let T_b = min(t, min D_r over the window's border cells that are not on the map edge):
+    a path that leaves the window crosses the border, so it costs at least T_b, and every window value
+    <= T_b is the true D_r. The best candidate is therefore certain once its window D_r <= T_b;
+    otherwise t and the window double (the last window is the whole map, with no band). t starts at
+    1.2 x the straight-line time to the nearest candidate at the mean speed around the robot. Returns
+    (-1, inf) when no candidate is reached.
     """
     h, w = speed.shape
     cr, cc = np.divmod(cand_flat, w)
-    pos = speed > 0
-    f_max = float(speed.max())
-    f_mean = float(speed[pos].mean())
     d0 = float(np.min(np.hypot(cr - src_rc[0], cc - src_rc[1]))) * resolution_m
-    t = 2.0 * (d0 + 2.0 * resolution_m) / f_mean
+    k0 = math.ceil(d0 / resolution_m) + 2
+    near = speed[max(0, src_rc[0] - k0) : src_rc[0] + k0 + 1, max(0, src_rc[1] - k0) : src_rc[1] + k0 + 1]
+    f_ref = float(near[near > 0].mean()) if (near > 0).any() else 1.0  # mean speed around the robot
+    t = 1.2 * (d0 + 2.0 * resolution_m) / f_ref
     while True:
-        rad = math.ceil(t * f_max / resolution_m) + 2
+        rad = math.ceil(1.2 * t * f_ref / resolution_m) + 4
         r0, r1 = max(0, src_rc[0] - rad), min(h, src_rc[0] + rad + 1)
         c0, c1 = max(0, src_rc[1] - rad), min(w, src_rc[1] + rad + 1)
         full = (r1 - r0) * (c1 - c0) >= 0.5 * h * w
@@ -306,15 +309,21 @@ def _travel_time(
             np.ma.MaskedArray(phi, blocked), np.where(blocked, 1.0, sp), dx=resolution_m, order=order,
             narrow=0.0 if full else t,
         )
-        out = np.full(cand_flat.shape, np.inf)
-        inside = (cr >= r0) & (cr < r1) & (cc >= c0) & (cc < c1)
-        if inside.any():
-            vals = T[cr[inside] - r0, cc[inside] - c0]
-            data = np.ma.getdata(vals).astype(np.float64)
-            data[np.ma.getmaskarray(vals) | blocked[cr[inside] - r0, cc[inside] - c0]] = np.inf
-            out[inside] = data
-        if full or np.isfinite(out).any():
-            return out
+        Td = np.where(np.ma.getmaskarray(T) | blocked, np.inf, np.ma.getdata(T))
+        inside = np.flatnonzero((cr >= r0) & (cr < r1) & (cc >= c0) & (cc < c1))
+        vals = Td[cr[inside] - r0, cc[inside] - c0]
+        k = int(np.argmin(vals)) if vals.size else -1
+        best = float(vals[k]) if vals.size else math.inf
+        if full:
+            return (int(inside[k]), best) if math.isfinite(best) else (-1, math.inf)
+        t_b = t
+        for edge, on_map_edge in (
+            (Td[0, :], r0 == 0), (Td[-1, :], r1 == h), (Td[:, 0], c0 == 0), (Td[:, -1], c1 == w)
+        ):
+            if not on_map_edge:
+                t_b = min(t_b, float(edge.min()))
+        if best <= t_b:
+            return int(inside[k]), best
         t *= 2.0
 
 

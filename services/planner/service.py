@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import threading
+from pathlib import Path
 
 import numpy as np
 from collections.abc import Sequence
@@ -22,7 +23,8 @@ NAME = "planner"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    del p  # no options of its own
+    p.add_argument("--figure", type=Path, default=None,
+                   help="write the mission picture (map, seen space, path, dynamic areas) here at the end")
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
@@ -63,6 +65,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         log = MissionLogger(rec, setup.scenario.grid)
         log.log_map(setup.plan)
     cache: dict[int, PlannerOutput] = {}
+    trace = _Trace() if args.figure is not None else None
 
     while not stop.is_set() and end.peek() is None:
         joined = inputs.next(0.25, stop=stop)
@@ -84,6 +87,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             if log is not None:
                 log.set_time(k, out.status.stamp_s)
                 log.log_planner(out.goal, out.path, out.status)
+            if trace is not None:
+                trace.add(msgs["pose"], msgs["obstacles"], msgs["areas"])
         if out is None:
             continue
         pub_goal.put(out.goal)
@@ -91,7 +96,41 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         pub_status.put(out.status)
     if rec is not None:
         rec.flush()
+    if trace is not None:
+        trace.draw(setup, stage, args.figure)
     return 0
+
+
+class _Trace:
+    """What the planner saw over the mission, for the end-of-mission picture."""
+
+    def __init__(self) -> None:
+        self.poses: list[tuple[float, float]] = []
+        self.people: list[np.ndarray] = []
+        self.areas: m.DynamicAreas | None = None
+
+    def add(self, pose: m.Pose, obstacles: m.Obstacles, areas: m.DynamicAreas) -> None:
+        self.poses.append((pose.x_m, pose.y_m))
+        self.people.append(obstacles.positions_xy[obstacles.visible])
+        self.areas = areas
+
+    def draw(self, setup, stage: PlannerStage, path: Path) -> None:
+        from services.viz.figures import mission_figure
+
+        areas = self.areas
+        mission_figure(
+            setup.plan,
+            path,
+            target=setup.target,
+            observed=stage.observed.observed,
+            discarded=stage.observed.discarded,
+            trajectory_xy=np.asarray(self.poses, dtype=np.float64).reshape(-1, 2),
+            area_polygons=list(areas.polygons) if areas is not None else [],
+            area_dense=[bool(d) for d in areas.dense] if areas is not None else [],
+            track_points_xy=np.vstack(self.people) if self.people else np.zeros((0, 2)),
+            title=f"{setup.scenario.name} · {setup.cfg.strategy} · seen by the planner service · "
+            f"monitored {100 * stage.observed.monitored_ratio:.1f} %",
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
