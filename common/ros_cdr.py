@@ -54,6 +54,7 @@ DISTROS = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY}
 MAX_CDR_BYTES = 10**8  # a payload larger than this is refused before parsing
 MAX_SCAN_BEAMS = 100_000  # more beams than any planar lidar
 MAX_GRID_CELLS = 200_000_000
+_CENTRE = Pose2D(0.0, 0.0, 0.0)  # a laser at the robot centre
 
 
 class CdrError(UserInputError):
@@ -149,7 +150,7 @@ class RosTypes:
         return Pose2D(float(p.x), float(p.y), yaw)
 
     # -- LaserScan ----------------------------------------------------------------------------
-    def decode_scan(self, data: bytes, *, mount: Pose2D = Pose2D(0.0, 0.0, 0.0)) -> LaserScan:
+    def decode_scan(self, data: bytes, *, mount: Pose2D = _CENTRE) -> LaserScan:
         """A LaserScan with the sweep of the message (count from the ranges) and the given mount.
 
         A clockwise sweep (negative increment) is reversed into the equivalent counter-clockwise one.

@@ -41,7 +41,19 @@ def two_rooms_wide():
     return grid_from_occ(occ, RES, "two_rooms_wide")
 
 
+def hall():
+    """A 16 m x 12 m hall with pillars and a half wall: big enough for the FMM window to matter."""
+    occ = np.zeros((120, 160), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    for r in (30, 60, 90):
+        for c in (30, 70, 110):
+            occ[r - 3 : r + 3, c - 3 : c + 3] = True
+    occ[20:100, 135] = True
+    return grid_from_occ(occ, RES, "hall")
+
+
 ROOM = build_offline_plan(room(), robot=ROBOT)
+HALL = build_offline_plan(hall(), robot=ROBOT)
 TWO = build_offline_plan(two_rooms_wide(), robot=ROBOT)
 P3 = 3  # the bottom-left partition of the right room (rows 1..14, cols 41..55)
 
@@ -70,7 +82,7 @@ def blob(shape, r0, r1, c0, c1) -> np.ndarray:
     return m
 
 
-def brute_force_goal(plan, speed, robot_rc, remaining) -> tuple[int, int]:
+def brute_force_goal(plan, speed, robot_rc, remaining, *, with_time=False):
     """Reference: full-map FMM from the robot; argmin of D_r over the frontier standpoints."""
     phi = np.ones(speed.shape)
     phi[robot_rc] = 0.0
@@ -86,7 +98,8 @@ def brute_force_goal(plan, speed, robot_rc, remaining) -> tuple[int, int]:
     near = plan.nearest_cspace_rc[rr, cc]
     t = np.ma.filled(T[near[:, 0], near[:, 1]], np.inf)
     k = int(np.argmin(t))
-    return int(near[k, 0]), int(near[k, 1])
+    rc = (int(near[k, 0]), int(near[k, 1]))
+    return (rc, float(t[k]), T) if with_time else rc
 
 
 # A: 3x3 unseen blob 2.0 m right of the robot; B: 3x3 blob 2.4 m left of it
@@ -244,6 +257,41 @@ def test_greedy_never_loops_on_cells_it_cannot_see(rects):
         assert d.reason in ("new", "kept") and ROOM.cspace_free[d.goal_rc]
         pos = d.goal_rc  # teleport to the goal
     assert d.reason == "complete" and discarded == total and not rem.any()
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.sampled_from(["two_rooms", "hall"]),
+    st.integers(0, 100_000),
+    st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1), st.integers(1, 4), st.integers(1, 8)),
+             min_size=1, max_size=3),
+    st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), max_size=4),
+)
+def test_greedy_windowed_wavefront_matches_a_full_map_fmm(which, k, rects, people):
+    plan = TWO if which == "two_rooms" else HALL
+    h, w = plan.grid.shape
+    cs = np.argwhere(plan.cspace_free)
+    robot_rc = tuple(int(v) for v in cs[k % cs.shape[0]])
+    rem = np.zeros((h, w), dtype=bool)
+    for fr, fc, dh, dw in rects:
+        r, c = int(fr * (h - 2)) + 1, int(fc * (w - 2)) + 1
+        rem[r : r + dh, c : c + dw] = True
+    rem &= plan.grid.free
+    g = GreedyStrategy(plan, robot=ROBOT, cfg=CFG)
+    cells = [(int(fr * (h - 6)) + 3, int(fc * (w - 6)) + 3) for fr, fc in people]
+    obstacles = [xy_of(plan, p) for p in cells if max(abs(p[0] - robot_rc[0]), abs(p[1] - robot_rc[1])) > 8]
+    v = view(plan, robot_rc, rem, obstacles=obstacles, radii=[0.2] * len(obstacles))
+    speed = g.velocity_map(v)
+    d = g.goal(v, speed, force=False)
+    if not rem.any():
+        assert d.reason == "complete"
+        return
+    _, t_min, T = brute_force_goal(plan, speed, robot_rc, rem, with_time=True)
+    if not np.isfinite(t_min):
+        assert d.reason == "none_reachable"
+        return
+    assert d.reason == "new"
+    assert float(T[d.goal_rc]) == pytest.approx(t_min, rel=1e-9, abs=1e-12)
 
 
 # --------------------------------------------------------------------------- MADP

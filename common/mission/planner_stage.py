@@ -88,7 +88,10 @@ class PlannerStage:
         due = now - self._last_plan_s >= self._cfg.replan_period_s - 1e-9
         if self._state == "running" and (due or new_dense or len(self._path_xy) == 0):
             speed = self._strategy.velocity_map(view)
-            decision = self._strategy.goal(view, speed, force=new_dense)
+            # a new dense area forces a new goal only when it cuts the current way (Sec. 7.2):
+            # re-selecting on every new area makes the robot dither between equal branches
+            force = new_dense and self._path_blocked(speed)
+            decision = self._strategy.goal(view, speed, force=force)
             if decision.discard_mask is not None and decision.discard_mask.any():
                 discarded = np.flatnonzero(decision.discard_mask & self.observed.remaining).astype(np.int64)
                 self.observed.discard(decision.discard_mask)
@@ -147,6 +150,16 @@ class PlannerStage:
     # -- internals -----------------------------------------------------------------------
     def _apply_observed(self, delta: m.ObservedDelta) -> None:
         self.observed.mark_observed(delta.cells_flat)
+
+    def _path_blocked(self, speed: np.ndarray) -> bool:
+        """Whether the current path (beyond its first half metre) crosses a zero-speed cell."""
+        if len(self._path_xy) == 0:
+            return True
+        grid = self._plan.grid
+        rc = grid.cells_from_points(self._path_xy[10:] if len(self._path_xy) > 10 else self._path_xy[-1:])
+        inside = grid.contains_cells(rc)
+        rc = rc[inside]
+        return bool(np.any(speed[rc[:, 0], rc[:, 1]] <= 0.0)) or not inside.all()
 
     def _low_level(self, speed: np.ndarray, decision: GoalDecision, view: WorldView) -> np.ndarray:
         if decision.goal_xy is None:

@@ -21,7 +21,7 @@ so T is a planning cost, named ``_s`` by convention only.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,13 +30,6 @@ import skfmm
 from common.errors import GoalUnreachable, PlanningError, StartOccupied
 
 START_SEARCH_M = 1.0  # a masked start is moved to the nearest unmasked cell within this distance
-
-
-@dataclass(frozen=True, eq=False)
-class PathPlan:
-    points_xy: np.ndarray  # float64 [N, 2] world points, start to goal, about one per cell
-    cost_s: float  # T at the start (planning cost, see the module docstring)
-    travel_time: np.ma.MaskedArray  # T [H, W]; masked = impassable or not reached
 
 
 def travel_time(
@@ -86,9 +79,11 @@ def travel_time_s(speed: np.ndarray, source_rc: Any, *, resolution_m: float, nar
 
 
 # -- descent -------------------------------------------------------------------------------------
+# The arrays of the descent may be a window of the map: ``Td``/``valid`` cover rows ``or_`` .. and
+# columns ``oc`` .. of the map; every coordinate stays in map cells (cells outside are invalid).
 
 def _patch(Td: np.ndarray, valid: np.ndarray, r0: int, c0: int) -> tuple[list, list]:
-    """4x4 patch of T and of validity starting at (r0, c0), padded with invalid outside the map."""
+    """4x4 patch of T and of validity starting at (r0, c0) (array indices), invalid outside."""
     h, w = Td.shape
     if r0 >= 0 and r0 + 4 <= h and c0 >= 0 and c0 + 4 <= w:
         return Td[r0:r0 + 4, c0:c0 + 4].tolist(), valid[r0:r0 + 4, c0:c0 + 4].tolist()
@@ -101,12 +96,13 @@ def _patch(Td: np.ndarray, valid: np.ndarray, r0: int, c0: int) -> tuple[list, l
     return t.tolist(), v.tolist()
 
 
-def _eval(Td: np.ndarray, valid: np.ndarray, gx: float, gy: float) -> tuple[float, float, float] | None:
+def _eval(Td: np.ndarray, valid: np.ndarray, gx: float, gy: float, or_: int = 0, oc: int = 0
+          ) -> tuple[float, float, float] | None:
     """Bilinear T and grad T (per cell) at grid point (gx=col, gy=row); None if no valid corner."""
     u, v = gx - 0.5, gy - 0.5  # coordinates in cell-centre units
     c_base, r_base = math.floor(u), math.floor(v)
     fu, fv = u - c_base, v - r_base
-    t, ok = _patch(Td, valid, r_base - 1, c_base - 1)  # patch rows r_base-1 .. r_base+2
+    t, ok = _patch(Td, valid, r_base - 1 - or_, c_base - 1 - oc)  # patch rows r_base-1 .. r_base+2
     tw = tsum = gxs = gys = 0.0
     for i, wr in ((1, 1.0 - fv), (2, fv)):
         for j, wc in ((1, 1.0 - fu), (2, fu)):
@@ -145,7 +141,7 @@ _NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 0), (0, 1), (1, -1), (1,
 
 
 def _move_ok(valid: np.ndarray, ra: int, ca: int, rb: int, cb: int) -> bool:
-    """Cell b is valid and the segment from cell a to cell b cuts no masked corner."""
+    """Cell b is valid and the segment from cell a to cell b cuts no masked corner (array indices)."""
     h, w = valid.shape
     if not (0 <= rb < h and 0 <= cb < w and valid[rb, cb]):
         return False
@@ -154,19 +150,27 @@ def _move_ok(valid: np.ndarray, ra: int, ca: int, rb: int, cb: int) -> bool:
     return True
 
 
-def _nearest_valid_start(
-    valid: np.ndarray, grid: Any, start_xy: np.ndarray, r: int, c: int
-) -> tuple[int, int]:
-    """The unmasked cell nearest to the start within START_SEARCH_M; (-1, -1) if none."""
-    h, w = valid.shape
+def _search_box(grid: Any, r: int, c: int) -> tuple[int, int, int, int]:
+    """Map rows r0:r1, cols c0:c1 searched for a passable start (within START_SEARCH_M)."""
+    h, w = grid.shape
     k = math.ceil(START_SEARCH_M / grid.resolution_m) + 1
-    r0, r1, c0, c1 = max(r - k, 0), min(r + k + 1, h), max(c - k, 0), min(c + k + 1, w)
+    return max(r - k, 0), min(r + k + 1, h), max(c - k, 0), min(c + k + 1, w)
+
+
+def _nearest_valid_start(
+    valid: np.ndarray, grid: Any, start_xy: np.ndarray, r: int, c: int, or_: int = 0, oc: int = 0
+) -> tuple[int, int]:
+    """The unmasked cell (map indices) nearest to the start within START_SEARCH_M; (-1, -1) if none."""
+    r0, r1, c0, c1 = _search_box(grid, r, c)
+    h, w = valid.shape
+    r0, r1 = max(r0 - or_, 0), min(r1 - or_, h)  # to array indices
+    c0, c1 = max(c0 - oc, 0), min(c1 - oc, w)
     if r0 >= r1 or c0 >= c1:
         return -1, -1
     rr, cc = np.nonzero(valid[r0:r1, c0:c1])
     if rr.size == 0:
         return -1, -1
-    cells = np.stack([rr + r0, cc + c0], axis=1)
+    cells = np.stack([rr + (r0 + or_), cc + (c0 + oc)], axis=1)
     d = np.hypot(*(grid.points_from_cells(cells) - start_xy).T)
     i = int(np.argmin(d))
     if d[i] > START_SEARCH_M:
@@ -190,6 +194,89 @@ def _resample(points: np.ndarray, spacing: float) -> np.ndarray:
     return np.stack([np.interp(si, s, pts[:, 0]), np.interp(si, s, pts[:, 1])], axis=1)
 
 
+@dataclass
+class _Reads:
+    """What a descent looked at: its cells (map indices) and the start search box, if searched."""
+
+    cells: list = field(default_factory=list)  # (gx, gy) of every accepted point, map grid units
+    box: tuple[int, int, int, int] | None = None  # map rows r0:r1, cols c0:c1 of the start search
+
+
+def _descend(Td: np.ndarray, valid: np.ndarray, or_: int, oc: int, start_xy, *, grid: Any, step_cells: float,
+             max_steps: int | None, speed: np.ndarray | None, reads: _Reads | None = None) -> np.ndarray:
+    """`descend_path` on a window (``Td``/``valid`` start at map row ``or_``, column ``oc``)."""
+    if not (math.isfinite(step_cells) and 0 < step_cells <= 1.0):
+        raise PlanningError(f"step_cells must be in (0, 1], got {step_cells!r}")
+    hw, ww = Td.shape
+    h, w = grid.shape
+    start = np.asarray(start_xy, dtype=np.float64).reshape(2)
+    g = grid.grid_from_world(start[None])[0]
+    r, c = math.floor(g[1]), math.floor(g[0])
+    prefix: list[np.ndarray] = []
+    if not (0 <= r - or_ < hw and 0 <= c - oc < ww and valid[r - or_, c - oc]):
+        if reads is not None:
+            reads.box = _search_box(grid, r, c)
+        rn, cn = _nearest_valid_start(valid, grid, start, r, c, or_, oc)
+        if rn < 0:
+            passable = speed is None or (0 <= r < h and 0 <= c < w and float(np.asarray(speed)[r, c]) > 0)
+            if passable and 0 <= r < h and 0 <= c < w:
+                raise GoalUnreachable("the goal cannot be reached from the robot's position")
+            raise StartOccupied("the robot stands on impassable cells with no passable cell within 1 m")
+        prefix.append(start)
+        r, c = rn, cn
+        g = np.array([c + 0.5, r + 0.5])
+    gx, gy = float(g[0]), float(g[1])
+    ev = _eval(Td, valid, gx, gy, or_, oc)
+    cur = ev[0] if ev is not None else float(Td[r - or_, c - oc])
+    if max_steps is None:
+        max_steps = int(8 * (h + w) / step_cells) + 100
+    pts = [(gx, gy)]
+    for _ in range(max_steps):
+        moved = False
+        if ev is not None:
+            _, dgx, dgy = ev
+            norm = math.hypot(dgx, dgy)
+            if norm > 0.0:
+                nx, ny = gx - step_cells * dgx / norm, gy - step_cells * dgy / norm
+                rn, cn = math.floor(ny), math.floor(nx)
+                if _move_ok(valid, r - or_, c - oc, rn - or_, cn - oc):
+                    ev_n = _eval(Td, valid, nx, ny, or_, oc)
+                    if ev_n is not None and ev_n[0] < cur:
+                        gx, gy, r, c, cur, ev = nx, ny, rn, cn, ev_n[0], ev_n
+                        moved = True
+        if not moved:  # discrete fallback: the lowest 8-neighbour (or own centre) below the current T
+            ra, ca = r - or_, c - oc
+            best, br, bc = cur, -1, -1
+            for dr, dc in _NEIGHBOURS:
+                rn, cn = ra + dr, ca + dc
+                if _move_ok(valid, ra, ca, rn, cn) and Td[rn, cn] < best:
+                    best, br, bc = float(Td[rn, cn]), rn, cn
+            if br < 0 and (gx, gy) != (c + 0.5, r + 0.5):
+                best = float(Td[ra, ca])  # cur is flat with the corners: retry from the own centre
+                for dr, dc in _NEIGHBOURS:
+                    rn, cn = ra + dr, ca + dc
+                    if _move_ok(valid, ra, ca, rn, cn) and Td[rn, cn] < best:
+                        best, br, bc = float(Td[rn, cn]), rn, cn
+            if br < 0:
+                break  # local minimum of T: the source
+            r, c, cur = br + or_, bc + oc, best
+            gx, gy = c + 0.5, r + 0.5
+            ev = _eval(Td, valid, gx, gy, or_, oc)
+        pts.append((gx, gy))
+    else:
+        raise PlanningError(f"path descent did not reach the goal within {max_steps} steps")
+    if (gx, gy) != (c + 0.5, r + 0.5):
+        pts.append((c + 0.5, r + 0.5))  # end on the source cell centre
+    if reads is not None:
+        reads.cells = pts
+    world = grid.world_from_grid(np.asarray(pts, dtype=np.float64))
+    if prefix:
+        world = np.vstack([prefix[0][None], world])
+    else:
+        world[0] = start
+    return _resample(world, float(grid.resolution_m))
+
+
 def descend_path(
     T: np.ma.MaskedArray,
     start_xy: np.ndarray | tuple[float, float],
@@ -207,72 +294,136 @@ def descend_path(
     passable (the front just did not reach it: another component, or beyond the narrow band), or
     when ``speed`` is not given; StartOccupied when the start has zero speed.
     """
-    if not (math.isfinite(step_cells) and 0 < step_cells <= 1.0):
-        raise PlanningError(f"step_cells must be in (0, 1], got {step_cells!r}")
     Td = np.ma.getdata(T).astype(np.float64, copy=False)
     valid = ~np.ma.getmaskarray(T) & np.isfinite(Td)
-    h, w = Td.shape
-    start = np.asarray(start_xy, dtype=np.float64).reshape(2)
-    g = grid.grid_from_world(start[None])[0]
-    r, c = math.floor(g[1]), math.floor(g[0])
-    prefix: list[np.ndarray] = []
-    if not (0 <= r < h and 0 <= c < w and valid[r, c]):
-        rn, cn = _nearest_valid_start(valid, grid, start, r, c)
-        if rn < 0:
-            passable = speed is None or (0 <= r < h and 0 <= c < w and float(np.asarray(speed)[r, c]) > 0)
-            if passable and 0 <= r < h and 0 <= c < w:
-                raise GoalUnreachable("the goal cannot be reached from the robot's position")
-            raise StartOccupied("the robot stands on impassable cells with no passable cell within 1 m")
-        prefix.append(start)
-        r, c = rn, cn
-        g = np.array([c + 0.5, r + 0.5])
-    gx, gy = float(g[0]), float(g[1])
-    ev = _eval(Td, valid, gx, gy)
-    cur = ev[0] if ev is not None else float(Td[r, c])
-    if max_steps is None:
-        max_steps = int(8 * (h + w) / step_cells) + 100
-    pts = [(gx, gy)]
-    for _ in range(max_steps):
-        moved = False
-        if ev is not None:
-            _, dgx, dgy = ev
-            norm = math.hypot(dgx, dgy)
-            if norm > 0.0:
-                nx, ny = gx - step_cells * dgx / norm, gy - step_cells * dgy / norm
-                rn, cn = math.floor(ny), math.floor(nx)
-                if _move_ok(valid, r, c, rn, cn):
-                    ev_n = _eval(Td, valid, nx, ny)
-                    if ev_n is not None and ev_n[0] < cur:
-                        gx, gy, r, c, cur, ev = nx, ny, rn, cn, ev_n[0], ev_n
-                        moved = True
-        if not moved:  # discrete fallback: the lowest 8-neighbour (or own centre) below the current T
-            best, br, bc = cur, -1, -1
-            for dr, dc in _NEIGHBOURS:
-                rn, cn = r + dr, c + dc
-                if _move_ok(valid, r, c, rn, cn) and Td[rn, cn] < best:
-                    best, br, bc = float(Td[rn, cn]), rn, cn
-            if br < 0 and (gx, gy) != (c + 0.5, r + 0.5):
-                best = float(Td[r, c])  # cur is flat with the corners: retry from the own centre
-                for dr, dc in _NEIGHBOURS:
-                    rn, cn = r + dr, c + dc
-                    if _move_ok(valid, r, c, rn, cn) and Td[rn, cn] < best:
-                        best, br, bc = float(Td[rn, cn]), rn, cn
-            if br < 0:
-                break  # local minimum of T: the source
-            r, c, cur = br, bc, best
-            gx, gy = c + 0.5, r + 0.5
-            ev = _eval(Td, valid, gx, gy)
-        pts.append((gx, gy))
-    else:
-        raise PlanningError(f"path descent did not reach the goal within {max_steps} steps")
-    if (gx, gy) != (c + 0.5, r + 0.5):
-        pts.append((c + 0.5, r + 0.5))  # end on the source cell centre
-    world = grid.world_from_grid(np.asarray(pts, dtype=np.float64))
-    if prefix:
-        world = np.vstack([prefix[0][None], world])
-    else:
-        world[0] = start
-    return _resample(world, float(grid.resolution_m))
+    return _descend(Td, valid, 0, 0, start_xy, grid=grid, step_cells=step_cells, max_steps=max_steps,
+                    speed=speed)
+
+
+# -- low-level plan: a window, a narrow band that grows, the descent -------------------------------
+
+_READ_RADIUS = 3  # the descent reads T within 3 cells of its accepted points (4x4 patch + a candidate step)
+_BAND_SLACK = 1.25  # a band that holds the start is widened to this times T there, plus a few cells
+
+
+def _band_ok(reads: _Reads, passable: np.ndarray, valid: np.ndarray, r0: int, c0: int, or_: int, oc: int
+             ) -> bool:
+    """True when no cell the descent read is passable but left out by the band.
+
+    ``passable`` covers the plan window (map offset or_, oc), ``valid`` the band's FMM box (window
+    offset r0, c0). Then every cell the descent read has the T and validity of a run without band,
+    so the path is the same.
+    """
+    hw, ww = passable.shape
+    hb, wb = valid.shape
+    parts = []
+    if reads.cells:
+        pc = np.floor(np.asarray(reads.cells, dtype=np.float64)).astype(np.intp)  # (col, row), map cells
+        off = np.arange(-_READ_RADIUS, _READ_RADIUS + 1)
+        rr = pc[:, 1, None, None] - or_ + off[None, :, None]
+        cc = pc[:, 0, None, None] - oc + off[None, None, :]
+        rr, cc = np.broadcast_arrays(rr, cc)
+        parts.append((rr.ravel(), cc.ravel()))
+    if reads.box is not None:
+        b0, b1, b2, b3 = reads.box
+        ra, rb, ca, cb = max(b0 - or_, 0), min(b1 - or_, hw), max(b2 - oc, 0), min(b3 - oc, ww)
+        if ra < rb and ca < cb:
+            rr, cc = np.mgrid[ra:rb, ca:cb]
+            parts.append((rr.ravel(), cc.ravel()))
+    for rr, cc in parts:
+        inside = (rr >= 0) & (rr < hw) & (cc >= 0) & (cc < ww)
+        rr, cc = rr[inside], cc[inside]
+        rr, cc = rr[passable[rr, cc]], cc[passable[rr, cc]]
+        rb, cb = rr - r0, cc - c0
+        in_box = (rb >= 0) & (rb < hb) & (cb >= 0) & (cb < wb)
+        if not in_box.all() or not valid[rb, cb].all():
+            return False
+    return True
+
+
+@dataclass(frozen=True, eq=False)
+class PathPlan:
+    points_xy: np.ndarray  # float64 [N, 2] world points, start to goal, about one per cell
+    cost_s: float  # T at the start (planning cost, see the module docstring)
+    _t_box: np.ma.MaskedArray = field(repr=False)  # T on the box the FMM ran on
+    _box_rc: tuple[int, int] = (0, 0)  # map (row, col) of the box's first cell
+    _shape: tuple[int, int] = (0, 0)  # map shape
+
+    @property
+    def travel_time(self) -> np.ma.MaskedArray:
+        """T [H, W]; masked = impassable, not reached, outside the window or beyond the band."""
+        h, w = self._shape
+        r0, c0 = self._box_rc
+        hb, wb = self._t_box.shape
+        if (r0, c0, hb, wb) == (0, 0, h, w):
+            return self._t_box
+        data = np.full((h, w), np.inf)
+        mask = np.ones((h, w), dtype=bool)
+        data[r0:r0 + hb, c0:c0 + wb] = np.ma.getdata(self._t_box)
+        mask[r0:r0 + hb, c0:c0 + wb] = np.ma.getmaskarray(self._t_box)
+        return np.ma.MaskedArray(data, mask=mask)
+
+
+def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any, or_: int, oc: int,
+                 narrow: float, order: int, speed: np.ndarray, band: bool):
+    """(points, T on its box, box offset in the window) for the plan window ``F`` (map offset or_, oc).
+
+    With ``band`` (and no explicit ``narrow``) the FMM runs with a narrow band on the box the band can
+    reach (cells with T <= t lie within t * max(F) of the goal), t growing until the descent read no
+    cell the band left out: the path is then the one of a run on the whole window, at a fraction of
+    the cost (the front stops near the robot instead of filling the window).
+    """
+    res = float(grid.resolution_m)
+    hw, ww = F.shape
+
+    def run(box, t):
+        r0, r1, c0, c1 = box
+        sub = F if box == (0, hw, 0, ww) else np.ascontiguousarray(F[r0:r1, c0:c1])
+        T = travel_time(sub, src - (r0, c0), resolution_m=res, narrow=t, order=order)
+        Td = np.ma.getdata(T).astype(np.float64, copy=False)
+        return T, Td, ~np.ma.getmaskarray(T) & np.isfinite(Td)
+
+    whole = (0, hw, 0, ww)
+    if narrow > 0 or not band:
+        T, Td, valid = run(whole, narrow)
+        pts = _descend(Td, valid, or_, oc, start, grid=grid, step_cells=0.5, max_steps=None, speed=speed)
+        return pts, T, (0, 0)
+    passable = F > 0
+    f_pos = F[passable]
+    if f_pos.size == 0:  # travel_time raises GoalUnreachable
+        run(whole, 0.0)
+    f_max, f_min, f_mean = float(f_pos.max()), float(f_pos.min()), float(f_pos.mean())
+    s_rc = grid.cells_from_points(start[None])[0] - (or_, oc)
+    d = float(np.hypot(*(s_rc - src))) * res
+    t = 2.0 * (d + 4.0 * res) / f_mean  # first guess; grows until the band is enough
+    slack = 8.0 * res / f_min  # T over a few cells anywhere
+    while True:
+        rad = math.ceil(1.1 * t * f_max / res) + 4 if t > 0 else max(hw, ww)
+        box = (max(0, src[0] - rad), min(hw, src[0] + rad + 1),
+               max(0, src[1] - rad), min(ww, src[1] + rad + 1))
+        if (box[1] - box[0]) * (box[3] - box[2]) >= 0.6 * hw * ww:
+            box = whole
+        T, Td, valid = run(box, t)
+        r0, c0 = box[0], box[2]
+        if t > 0:
+            sr, sc = int(s_rc[0]) - r0, int(s_rc[1]) - c0
+            if 0 <= sr < valid.shape[0] and 0 <= sc < valid.shape[1] and valid[sr, sc]:
+                need = _BAND_SLACK * float(Td[sr, sc]) + slack
+                if need > t:  # the start is in, maybe not all that the descent reads: widen once
+                    t = need
+                    continue
+        reads = _Reads()
+        try:
+            pts = _descend(Td, valid, or_ + r0, oc + c0, start, grid=grid, step_cells=0.5, max_steps=None,
+                           speed=speed, reads=reads)
+            err = None
+        except PlanningError as exc:
+            pts, err = None, exc
+        if t <= 0 or _band_ok(reads, passable, valid, r0, c0, or_, oc):
+            if err is not None:
+                raise err
+            return pts, T, (r0, c0)
+        t = 0.0 if box == whole else 2.0 * t  # the band left out cells the descent needs: widen
 
 
 def plan_path(
@@ -284,6 +435,7 @@ def plan_path(
     narrow: float = 0.0,
     order: int = 2,
     window_margin_m: float | None = None,
+    band: bool = True,
 ) -> PathPlan:
     """Travel time from the goal over ``speed`` and its descent from the start; ends at ``goal_xy``.
 
@@ -291,6 +443,8 @@ def plan_path(
     that margin (and by half their distance); when the start is not reached inside it, the margin
     doubles until the box covers the map. The path can then not leave the box, which costs
     optimality only when the best way around an obstacle is a detour wider than the margin.
+    ``band`` (default; ignored when ``narrow`` > 0) stops the front soon after it passes the robot
+    (see `_window_plan`): the same path and cost, T masked beyond the band.
     """
     goal = np.asarray(goal_xy, dtype=np.float64).reshape(2)
     start = np.asarray(start_xy, dtype=np.float64).reshape(2)
@@ -298,29 +452,32 @@ def plan_path(
     s_rc = grid.cells_from_points(start[None])[0]
     res = float(grid.resolution_m)
     h, w = grid.shape
+    speed = np.asarray(speed)
     margin = None if window_margin_m is None else float(window_margin_m)
     while True:
         if margin is None:
-            T = travel_time(speed, goal_rc, resolution_m=res, narrow=narrow, order=order)
-            covers_map = True
+            r0, r1, c0, c1 = 0, h, 0, w
         else:
             span = 0.5 * float(np.hypot(*(start - goal))) + margin
-            m = int(math.ceil(span / res))
+            m = math.ceil(span / res)
             r0, r1 = max(min(goal_rc[0], s_rc[0]) - m, 0), min(max(goal_rc[0], s_rc[0]) + m + 1, h)
             c0, c1 = max(min(goal_rc[1], s_rc[1]) - m, 0), min(max(goal_rc[1], s_rc[1]) + m + 1, w)
-            covers_map = r0 == 0 and c0 == 0 and r1 == h and c1 == w
-            sub = np.ascontiguousarray(speed[r0:r1, c0:c1])  # skfmm needs a contiguous array
-            T_sub = travel_time(sub, goal_rc - (r0, c0), resolution_m=res, narrow=narrow, order=order)
-            data = np.full((h, w), np.inf)
-            mask = np.ones((h, w), dtype=bool)
-            data[r0:r1, c0:c1] = np.ma.getdata(T_sub)
-            mask[r0:r1, c0:c1] = np.ma.getmaskarray(T_sub)
-            T = np.ma.MaskedArray(data, mask=mask)
+        covers_map = r0 == 0 and c0 == 0 and r1 == h and c1 == w
+        sub = np.asarray(speed, dtype=np.float64) if covers_map else np.ascontiguousarray(
+            speed[r0:r1, c0:c1], dtype=np.float64)  # skfmm needs a contiguous array
         try:
-            pts = descend_path(T, start_xy, grid=grid, speed=speed)
+            pts, T, (br, bc) = _window_plan(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0,
+                                            narrow=narrow, order=order, speed=speed, band=band)
             break
+        except GoalUnreachable:
+            if covers_map or margin is None:
+                raise
+            # the goal cell itself has zero speed: no window helps (as before: the map-wide error)
+            if not (0 <= goal_rc[0] < h and 0 <= goal_rc[1] < w) or not speed[goal_rc[0], goal_rc[1]] > 0:
+                raise
+            margin *= 2.0
         except PlanningError:
-            if covers_map:
+            if covers_map or margin is None:
                 raise
             margin *= 2.0
     end_rc = grid.cells_from_points(pts[-1:])[0]
@@ -328,9 +485,14 @@ def plan_path(
         pts[-1] = goal
     else:
         pts = np.vstack([pts, goal[None]])
-    if 0 <= s_rc[0] < h and 0 <= s_rc[1] < w and not np.ma.getmaskarray(T)[s_rc[0], s_rc[1]]:
-        cost = float(T[s_rc[0], s_rc[1]])
+    box_r, box_c = r0 + br, c0 + bc
+    hb, wb = T.shape
+    Tm = np.ma.getmaskarray(T)
+    sr, sc = s_rc[0] - box_r, s_rc[1] - box_c
+    if 0 <= sr < hb and 0 <= sc < wb and not Tm[sr, sc]:
+        cost = float(T[sr, sc])
     else:
         rc = grid.cells_from_points(pts[1:2])[0] if pts.shape[0] > 1 else s_rc
-        cost = float(np.ma.getdata(T)[rc[0], rc[1]])
-    return PathPlan(points_xy=pts, cost_s=cost, travel_time=T)
+        rr, cc = rc[0] - box_r, rc[1] - box_c
+        cost = float(np.ma.getdata(T)[rr, cc]) if 0 <= rr < hb and 0 <= cc < wb else math.inf
+    return PathPlan(points_xy=pts, cost_s=cost, _t_box=T, _box_rc=(box_r, box_c), _shape=(h, w))
