@@ -44,7 +44,9 @@ class GridMap:
         if np.any(free & occ):
             raise MapError(f"map {self.name!r}: a cell cannot be both free and occupied")
         if not (math.isfinite(self.resolution_m) and self.resolution_m > 0):
-            raise MapError(f"map {self.name!r}: resolution must be a positive number, got {self.resolution_m}")
+            raise MapError(
+                f"map {self.name!r}: resolution must be a positive number, got {self.resolution_m}"
+            )
         ox, oy = (float(v) for v in self.origin_xy_m)
         if not (math.isfinite(ox) and math.isfinite(oy) and math.isfinite(self.origin_yaw_rad)):
             raise MapError(f"map {self.name!r}: origin must be finite")
@@ -53,9 +55,7 @@ class GridMap:
         object.__setattr__(self, "free", free)
         object.__setattr__(self, "occupied", occ)
         object.__setattr__(self, "origin_xy_m", (ox, oy))
-        object.__setattr__(
-            self, "_cos_sin", (math.cos(self.origin_yaw_rad), math.sin(self.origin_yaw_rad))
-        )
+        object.__setattr__(self, "_cos_sin", (math.cos(self.origin_yaw_rad), math.sin(self.origin_yaw_rad)))
 
     # -- shape -------------------------------------------------------------
     @property

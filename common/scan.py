@@ -23,7 +23,7 @@ class LaserScan:
     ranges_m: np.ndarray  # float32 [N]
     range_min_m: float = 0.05  # readings below this are invalid
     range_max_m: float = 30.0  # readings above this are "no return"
-    mount: Pose2D = Pose2D(0.0, 0.0, 0.0)
+    mount: Pose2D = Pose2D(0.0, 0.0, 0.0)  # noqa: RUF009 (Pose2D is frozen: a shared default is safe)
 
     @property
     def beam_count(self) -> int:

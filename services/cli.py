@@ -62,18 +62,27 @@ def _fraction(text: str) -> float:
 
 def add_mission_options(p: argparse.ArgumentParser) -> None:
     """The options shared by `mada mission`, `mada up` and the services."""
-    p.add_argument("--map", default="small", help="small | large | PATH.toml (scenario) | PATH.yaml (ROS map)")
+    p.add_argument(
+        "--map", default="small", help="small | large | PATH.toml (scenario) | PATH.yaml (ROS map)"
+    )
     p.add_argument("--strategy", default="mada", help="planning strategy (default: mada)")
     p.add_argument("--follower", default="paper", help="path follower (default: paper)")
-    p.add_argument("--obstacles", type=_non_negative_int, default=None,
-                   help="number of people (default: the scenario's non-dense preset)")
+    p.add_argument(
+        "--obstacles",
+        type=_non_negative_int,
+        default=None,
+        help="number of people (default: the scenario's non-dense preset)",
+    )
     p.add_argument("--obstacle-speed", choices=("slow", "fast"), default="slow")
     p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--max-time", type=_positive_float, default=600.0, help="time limit, simulated seconds")
     p.add_argument("--o-th", type=_fraction, default=0.10, help="occupancy threshold O_th as a fraction")
     p.add_argument("--safety-factor", type=float, default=1.5, help="safety distance in robot radii")
-    p.add_argument("--memory-mode", default="forget_empty_areas",
-                   choices=("keep_all", "forget_empty_areas", "forget_all", "forget_in_sight"))
+    p.add_argument(
+        "--memory-mode",
+        default="forget_empty_areas",
+        choices=("keep_all", "forget_empty_areas", "forget_all", "forget_in_sight"),
+    )
     p.add_argument("--projection", type=float, default=0.0, help="obstacle motion projection horizon, s")
     p.add_argument("--visibility", type=_positive_float, default=None, help="monitoring range r_v, m")
     p.add_argument("--start", default=None, help="robot start x,y[,yaw] in map metres")
@@ -117,13 +126,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("up", help="run the mission as separate processes over Zenoh on loopback")
     add_mission_options(p)
-    p.add_argument("--out", type=Path, default=Path("out/up"), help="folder of summary.json and trajectory.csv")
+    p.add_argument(
+        "--out", type=Path, default=Path("out/up"), help="folder of summary.json and trajectory.csv"
+    )
     p.add_argument("--recordings", type=Path, default=Path("recordings"), help="folder of the .rrd files")
     p.add_argument("--robot", default="robot", help="robot namespace of the keys")
     p.add_argument("--no-rrd", action="store_true", help="do not write recordings")
     p.add_argument("--timeout", type=_positive_float, default=3600.0, help="wall-clock limit, seconds")
-    p.add_argument("--realtime", action="store_true",
-                   help="real-time mode (the world runs at wall-clock speed; default: lockstep)")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="real-time mode (the world runs at wall-clock speed; default: lockstep)",
+    )
 
     p = sub.add_parser("offline", help="draw the offline partition and graph of a map")
     p.add_argument("--map", default="small")
@@ -135,13 +149,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="run an experiment grid of missions (paper Sec. 8.2, see experiments/)")
     p.add_argument("experiment", type=Path, help="experiment TOML (see experiments/README.md)")
-    p.add_argument("--jobs", type=_non_negative_int, default=None,
-                   help="parallel missions (default: CPU count)")
+    p.add_argument(
+        "--jobs", type=_non_negative_int, default=None, help="parallel missions (default: CPU count)"
+    )
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/sweeps/<experiment>)")
     p.add_argument("--executor", choices=("local", "dask"), default="local")
     p.add_argument("--scheduler", default=None, help="dask scheduler address, with --executor dask")
-    p.add_argument("--max-runs", type=_non_negative_int, default=None,
-                   help="only the first K runs (smoke tests)")
+    p.add_argument(
+        "--max-runs", type=_non_negative_int, default=None, help="only the first K runs (smoke tests)"
+    )
     return parser
 
 
@@ -178,8 +194,21 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def print_summary(summary: dict, *, out: Path | None = None) -> None:
-    keys = ("map", "strategy", "seed", "obstacles", "end_reason", "monitored_ratio", "collided",
-            "path_length_m", "mission_time_s", "min_obstacle_distance_m", "planning_ms", "steps", "wall_time_s")
+    keys = (
+        "map",
+        "strategy",
+        "seed",
+        "obstacles",
+        "end_reason",
+        "monitored_ratio",
+        "collided",
+        "path_length_m",
+        "mission_time_s",
+        "min_obstacle_distance_m",
+        "planning_ms",
+        "steps",
+        "wall_time_s",
+    )
     print(json.dumps({k: summary.get(k) for k in keys}, indent=1))
     if out is not None:
         print(f"wrote {out}")

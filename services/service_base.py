@@ -70,8 +70,12 @@ def add_service_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--startup-timeout", type=float, default=120.0, help="seconds to wait for the mission set-up"
     )
-    p.add_argument("--realtime", action="store_true", default=os.environ.get("MADA_REALTIME", "") == "1",
-                   help="real-time mode: work on the newest data at its own rate (hardware); default lockstep")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        default=os.environ.get("MADA_REALTIME", "") == "1",
+        help="real-time mode: work on the newest data at its own rate (hardware); default lockstep",
+    )
     p.add_argument("--step-timeout", type=float, default=60.0, help="seconds to wait for one step's inputs")
 
 

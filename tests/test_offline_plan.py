@@ -20,7 +20,9 @@ def test_plan_fields_and_cspace():
     plan = build_offline_plan(g, robot=robot)
     assert set(plan.timings_s) >= {"distance", "partition", "graph", "total"}
     assert plan.timings_s["total"] >= plan.timings_s["partition"] > 0
-    np.testing.assert_array_equal(plan.cspace_free, g.free & (plan.d_so_m >= 0.2 + OfflineConfig().clearance_margin_m))
+    np.testing.assert_array_equal(
+        plan.cspace_free, g.free & (plan.d_so_m >= 0.2 + OfflineConfig().clearance_margin_m)
+    )
     # the 0.3 m door is narrower than the robot: its cells are not C-space
     assert not plan.cspace_free[DOOR_ROWS[0] : DOOR_ROWS[1], WALL_COL].any()
     n = plan.nearest_cspace_rc

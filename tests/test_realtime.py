@@ -22,9 +22,25 @@ DEADLINE_S = 60.0
 def test_mada_up_in_real_time_makes_progress(tmp_path):
     out = tmp_path / "rt"
     proc = subprocess.run(
-        [sys.executable, "-m", "services.cli", "up", "--map", "small", "--seed", "1", "--max-time", "12",
-         "--realtime", "--no-rrd", "--out", str(out)],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "up",
+            "--map",
+            "small",
+            "--seed",
+            "1",
+            "--max-time",
+            "12",
+            "--realtime",
+            "--no-rrd",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -44,12 +60,28 @@ def test_the_robot_stops_within_half_a_second_when_the_planner_dies():
         watch = node.watch_liveliness()
         try:
             for name in ("perception", "planner", "follower"):
-                procs[name] = subprocess.Popen([sys.executable, "-m", f"services.{name}", *common],
-                                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                procs[name] = subprocess.Popen(
+                    [sys.executable, "-m", f"services.{name}", *common],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.PIPE,
+                )
             procs["simulator"] = subprocess.Popen(
-                [sys.executable, "-m", "services.simulator", *common, "--map", "small", "--seed", "2",
-                 "--max-time", "120", "--out", "/tmp/mada-watchdog-test"],
-                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                [
+                    sys.executable,
+                    "-m",
+                    "services.simulator",
+                    *common,
+                    "--map",
+                    "small",
+                    "--seed",
+                    "2",
+                    "--max-time",
+                    "120",
+                    "--out",
+                    "/tmp/mada-watchdog-test",
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE,
             )
             moving = cmds.wait_for(lambda c: c.v_mps > 0.05, timeout_s=DEADLINE_S)
             assert moving is not None, "the robot never drove"

@@ -47,7 +47,9 @@ class PlannerStage:
             cfg.strategy,
             plan,
             robot=cfg.robot,
-            cfg=StrategyConfig(visibility_range_m=visibility_range_m, safety_factor=cfg.safety_factor),
+            cfg=StrategyConfig(
+                visibility_range_m=visibility_range_m, safety_factor=cfg.safety_factor, o_th=cfg.o_th
+            ),
         )
         self._path_xy = np.zeros((0, 2))
         self._goal: GoalDecision | None = None

@@ -87,7 +87,13 @@ def run_mission(
             planning_ms.append(pl.path.planning_ms)
         if observers:
             record = StepRecord(
-                sensed, per, pl, cmd, side.sim.people(), (t1 - t0) * 1e3, (t2 - t1) * 1e3,
+                sensed,
+                per,
+                pl,
+                cmd,
+                side.sim.people(),
+                (t1 - t0) * 1e3,
+                (t2 - t1) * 1e3,
                 planner.observed.remaining,
             )
             for obs in observers:

@@ -8,9 +8,9 @@ from __future__ import annotations
 import argparse
 import threading
 import time
+from collections.abc import Sequence
 
 import numpy as np
-from collections.abc import Sequence
 
 from common import messages as m
 from common.mission.follower_stage import FollowerStage
@@ -22,10 +22,18 @@ NAME = "follower"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--pose-timeout", type=float, default=0.5,
-                   help="real-time watchdog: zero velocity when the pose is older than this, s")
-    p.add_argument("--path-timeout", type=float, default=1.0,
-                   help="real-time watchdog: zero velocity when the path is older than this, s")
+    p.add_argument(
+        "--pose-timeout",
+        type=float,
+        default=0.5,
+        help="real-time watchdog: zero velocity when the pose is older than this, s",
+    )
+    p.add_argument(
+        "--path-timeout",
+        type=float,
+        default=1.0,
+        help="real-time watchdog: zero velocity when the path is older than this, s",
+    )
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
@@ -80,9 +88,17 @@ def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> 
     Watchdog: zero velocity when the pose or the path is stale or the planner is not alive.
     """
     pose_rx, path_rx, obs_rx = inputs
-    empty = m.Obstacles(stamp_s=0.0, step=0, track_ids=np.zeros(0, np.int64), positions_xy=np.zeros((0, 2)),
-                        velocities_xy=np.zeros((0, 2)), radii_m=np.zeros(0), visible=np.zeros(0, bool),
-                        alive=np.zeros(0, bool), points_xy=np.zeros((0, 2)))
+    empty = m.Obstacles(
+        stamp_s=0.0,
+        step=0,
+        track_ids=np.zeros(0, np.int64),
+        positions_xy=np.zeros((0, 2)),
+        velocities_xy=np.zeros((0, 2)),
+        radii_m=np.zeros(0),
+        visible=np.zeros(0, bool),
+        alive=np.zeros(0, bool),
+        points_xy=np.zeros((0, 2)),
+    )
     next_t = time.monotonic()
     while not stop.is_set() and end.peek() is None:
         pose, path = pose_rx.peek(), path_rx.peek()

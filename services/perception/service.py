@@ -47,7 +47,10 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         )
     else:
         inputs = StepJoiner(
-            {"scan": node.queue(keys.scan, m.Scan, maxlen=256), "pose": node.queue(keys.pose, m.Pose, maxlen=256)}
+            {
+                "scan": node.queue(keys.scan, m.Scan, maxlen=256),
+                "pose": node.queue(keys.pose, m.Pose, maxlen=256),
+            }
         )
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
     node.announce()

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import argparse
 import threading
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from collections.abc import Sequence
 
 from common import messages as m
 from common.mission.planner_stage import PlannerOutput, PlannerStage
@@ -23,8 +23,12 @@ NAME = "planner"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--figure", type=Path, default=None,
-                   help="write the mission picture (map, seen space, path, dynamic areas) here at the end")
+    p.add_argument(
+        "--figure",
+        type=Path,
+        default=None,
+        help="write the mission picture (map, seen space, path, dynamic areas) here at the end",
+    )
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
@@ -74,9 +78,17 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         k, msgs = joined.step, joined.msgs
         if args.realtime:
             deltas = observed_q.drain()
-            msgs["observed"] = stage.merge_observed(deltas) if deltas else m.ObservedDelta(
-                stamp_s=msgs["areas"].stamp_s, step=k, cells_flat=np.zeros(0, np.int64),
-                discarded_flat=np.zeros(0, np.int64), observed_count=0, target_count=0,
+            msgs["observed"] = (
+                stage.merge_observed(deltas)
+                if deltas
+                else m.ObservedDelta(
+                    stamp_s=msgs["areas"].stamp_s,
+                    step=k,
+                    cells_flat=np.zeros(0, np.int64),
+                    discarded_flat=np.zeros(0, np.int64),
+                    observed_count=0,
+                    target_count=0,
+                )
             )
         if joined.duplicate:
             out = cache.get(k)

@@ -45,8 +45,12 @@ def configure(p: argparse.ArgumentParser) -> None:
         help="services that must be alive before the first step (comma-separated)",
     )
     p.add_argument("--resend", type=float, default=2.0, help="seconds before a step is published again")
-    p.add_argument("--cmd-timeout", type=float, default=0.5,
-                   help="real-time mode: the robot stops when no command arrived for this long, s")
+    p.add_argument(
+        "--cmd-timeout",
+        type=float,
+        default=0.5,
+        help="real-time mode: the robot stops when no command arrived for this long, s",
+    )
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
@@ -71,8 +75,11 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     joiner = StepJoiner({"cmd": cmd_q, "status": status_q})
     newest = None
     if args.realtime:
-        newest = (node.latest(keys.cmd_vel, m.CmdVel), node.latest(keys.mission_status, m.MissionStatus),
-                  node.latest(keys.path, m.Path))
+        newest = (
+            node.latest(keys.cmd_vel, m.CmdVel),
+            node.latest(keys.mission_status, m.MissionStatus),
+            node.latest(keys.path, m.Path),
+        )
 
     log = None
     rec = open_service_recording(args, mission_id, NAME)
@@ -96,7 +103,9 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     if args.realtime:
         _run_realtime(args, side, newest, (pub_clock, pub_pose, pub_scan), planning_ms, log, stop)
     else:
-        _run_lockstep(args, side, (pub_clock, pub_pose, pub_scan), joiner, path_q, planning_ms, log, watch, stop)
+        _run_lockstep(
+            args, side, (pub_clock, pub_pose, pub_scan), joiner, path_q, planning_ms, log, watch, stop
+        )
 
     summary = build_summary(
         side,
@@ -158,7 +167,9 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, planning_ms,
                 waited += args.resend
                 if waited >= args.step_timeout:
                     alive = ", ".join(sorted(watch.alive())) or "none"
-                    raise UserInputError(f"no answer for step {k} within {args.step_timeout:.0f} s (alive: {alive})")
+                    raise UserInputError(
+                        f"no answer for step {k} within {args.step_timeout:.0f} s (alive: {alive})"
+                    )
                 _publish(pub_clock, pub_pose, pub_scan, sensed)
                 continue
             if joined.step == k:
@@ -193,7 +204,11 @@ def _run_realtime(args, side: SimulationSide, newest, pubs, planning_ms, log, st
         if cmd is None or cmd_rx.age_s() > args.cmd_timeout:  # watchdog: commands stopped
             cmd = m.CmdVel(stamp_s=sensed.pose.stamp_s, step=sensed.pose.step, v_mps=0.0, w_rps=0.0)
         status = status_rx.peek() or m.MissionStatus(
-            stamp_s=sensed.pose.stamp_s, step=sensed.pose.step, state="running", monitored_ratio=0.0, detail=""
+            stamp_s=sensed.pose.stamp_s,
+            step=sensed.pose.step,
+            state="running",
+            monitored_ratio=0.0,
+            detail="",
         )
         path = path_rx.peek()
         if path is not None and path_rx.received != seen_paths:
