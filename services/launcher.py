@@ -105,6 +105,10 @@ def run_up(args: argparse.Namespace) -> UpResult:
             for name in sorted(seen_alive - set(alive) - set(lost)):
                 lost.append(name)
                 print(f"mada up: service {name} lost its liveliness token", file=sys.stderr, flush=True)
+            if died and not getattr(args, "realtime", False):
+                # lockstep cannot go on without every stage: stop now rather than at the step timeout
+                print(f"mada up: stopping the mission: {', '.join(died)} died", file=sys.stderr, flush=True)
+                break
             watch.wait_for(lambda a, ref=frozenset(alive): a != ref, timeout_s=0.2)
         if sim.poll() is None:
             print(f"mada up: the mission did not end within {args.timeout:.0f} s; stopping", file=sys.stderr)
