@@ -125,6 +125,36 @@ def fetch_setup(node: Node, timeout_s: float) -> NetworkSetup:
     return NetworkSetup(cfg_msg.mission_id, setup_from_grid(cfg, grid_of(map_in)))
 
 
+def restore_observed(node: Node, observed, timeout_s: float = 2.0) -> int:
+    """A late-joining or restarted service asks for the cells seen (and discarded) so far.
+
+    Any service holding the mission state answers `observed_snapshot`; at the start of a mission
+    the snapshot is empty. Returns the number of cells restored.
+    """
+    import numpy as np
+
+    snap = node.get(node.keys.observed_snapshot, m.ObservedSnapshot, timeout_s=timeout_s)
+    if snap is None or snap.step < 0 or tuple(snap.shape) != tuple(observed.target.shape):
+        return 0
+    n = observed.mark_observed(np.flatnonzero(snap.observed_mask()))
+    observed.discard(snap.discarded_mask())
+    if n:
+        node.log(f"restored {n} observed cells from the snapshot of step {snap.step}")
+    return n
+
+
+def serve_observed(node: Node, observed, lock, last: dict) -> None:
+    """Answer `observed_snapshot` with this service's observed / discarded cells."""
+
+    def snapshot() -> m.ObservedSnapshot:
+        with lock:
+            return m.ObservedSnapshot.from_masks(
+                last["stamp_s"], last["step"], observed.observed, observed.discarded
+            )
+
+    node.queryable(node.keys.observed_snapshot, snapshot)
+
+
 def open_service_recording(args: argparse.Namespace, mission_id: str, service: str):
     """The service's Rerun recording (file or viewer), or None with --no-rrd."""
     if args.no_rrd and not args.viewer:

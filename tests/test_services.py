@@ -245,3 +245,26 @@ class _Renamed:
 
 def _rename(steps: list[Step]) -> list[_Renamed]:
     return [_Renamed(st) for st in steps]
+
+
+def test_a_late_planner_restores_the_cells_seen_so_far(recording):
+    """Late joiner: the planner asks `observed_snapshot` and resumes from the mission state."""
+    import numpy as np
+
+    shape = tuple(recording.map.shape)
+    seen = np.zeros(shape, dtype=bool)
+    for st in recording.steps:
+        seen.ravel()[st.observed.cells_flat] = True
+    snap = m.ObservedSnapshot.from_masks(9.9, 99, seen, np.zeros(shape, dtype=bool))
+    with Harness(recording, "t-late") as h:
+        h.node.queryable(h.keys.observed_snapshot, lambda: snap)
+        proc = h.spawn("planner")
+        first = _rename(recording.steps[:1])
+        got = _exchange(h, {"pose": m.Pose, "obstacles": m.Obstacles, "dynamic_areas": m.DynamicAreas,
+                            "observed": m.ObservedDelta},
+                        {"mission_status": m.MissionStatus}, first)
+        err = h.finish(proc)
+    restored = got[0]["mission_status"].monitored_ratio
+    assert restored > recording.steps[0].status.monitored_ratio  # more than step 0 alone saw
+    assert restored >= recording.steps[-1].status.monitored_ratio - 1e-9
+    assert "restored" in err

@@ -14,7 +14,13 @@ from common import messages as m
 from common.mission.perception_stage import PerceptionOutput, PerceptionStage
 from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
-from services.service_base import fetch_setup, open_service_recording, service_main
+from services.service_base import (
+    fetch_setup,
+    open_service_recording,
+    restore_observed,
+    serve_observed,
+    service_main,
+)
 
 NAME = "perception"
 
@@ -30,14 +36,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     stage = PerceptionStage(setup.plan, setup.target, setup.perception_config())
     lock = threading.Lock()  # the queryable runs on zenoh's thread, the update on ours
     last = {"stamp_s": 0.0, "step": -1}
-
-    def snapshot() -> m.ObservedSnapshot:
-        with lock:
-            return m.ObservedSnapshot.from_masks(
-                last["stamp_s"], last["step"], stage.observed.observed, stage.observed.discarded
-            )
-
-    node.queryable(keys.observed_snapshot, snapshot)
+    restore_observed(node, stage.observed, timeout_s=1.0)  # a restart resumes from the planner's state
+    serve_observed(node, stage.observed, lock, last)
     pub_obs = node.publisher(keys.obstacles, msg_type=m.Obstacles)
     pub_areas = node.publisher(keys.dynamic_areas, msg_type=m.DynamicAreas)
     pub_seen = node.publisher(keys.observed, msg_type=m.ObservedDelta)

@@ -17,7 +17,13 @@ from common import messages as m
 from common.mission.planner_stage import PlannerOutput, PlannerStage
 from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
-from services.service_base import fetch_setup, open_service_recording, service_main
+from services.service_base import (
+    fetch_setup,
+    open_service_recording,
+    restore_observed,
+    serve_observed,
+    service_main,
+)
 
 NAME = "planner"
 
@@ -36,6 +42,9 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     net = fetch_setup(node, args.startup_timeout)
     setup = net.setup
     stage = PlannerStage(setup.plan, setup.target, setup.cfg, visibility_range_m=setup.visibility_range_m)
+    lock, last = threading.Lock(), {"stamp_s": 0.0, "step": -1}
+    restore_observed(node, stage.observed, timeout_s=1.0)  # a late join or restart resumes the mission state
+    serve_observed(node, stage.observed, lock, last)
     pub_goal = node.publisher(keys.goal, msg_type=m.Goal)
     pub_path = node.publisher(keys.path, msg_type=m.Path)
     pub_status = node.publisher(keys.mission_status, msg_type=m.MissionStatus)
@@ -93,7 +102,9 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         if joined.duplicate:
             out = cache.get(k)
         else:
-            out = stage.update(msgs["pose"], msgs["obstacles"], msgs["areas"], msgs["observed"])
+            with lock:
+                out = stage.update(msgs["pose"], msgs["obstacles"], msgs["areas"], msgs["observed"])
+                last.update(stamp_s=out.status.stamp_s, step=k)
             cache[k] = out
             cache.pop(k - 8, None)
             if log is not None:
