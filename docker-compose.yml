@@ -2,6 +2,9 @@
 #   docker compose up                      # simulated mission; recordings in ./recordings/<mission_id>/
 #   MADA_MAP=large MADA_SEED=3 docker compose up
 # Each service writes recordings/<mission_id>/<service>.rrd; `rerun recordings/<id>/*.rrd` merges them.
+# A real ROS 2 robot (zenoh-bridge-ros2dds connected to the router; see docs/hardware.md), without
+# the simulator:
+#   MADA_REALTIME=1 docker compose --profile hardware up router perception planner follower bridge
 name: mada
 
 x-service: &service
@@ -15,6 +18,7 @@ x-service: &service
     MADA_CONNECT: tcp/router:7447
     MADA_ZENOH_MODE: peer
     MADA_RECORDINGS: /recordings
+    MADA_REALTIME: ${MADA_REALTIME:-}
   volumes:
     - ./recordings:/recordings
   restart: on-failure
@@ -78,3 +82,40 @@ services:
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "simulator"]
+
+  bridge:
+    <<: *service
+    profiles: ["hardware"]
+    restart: "no"
+    environment:
+      <<: *env
+      MADA_REALTIME: "1"
+    command:
+      - mada-bridge
+      - --map
+      - ${MADA_ROBOT_MAP:-topic}
+      - --ros-prefix
+      - ${MADA_ROS_PREFIX:-/}
+      - --pose-source
+      - ${MADA_POSE_SOURCE:-odom}
+      - --distro
+      - ${MADA_ROS_DISTRO:-humble}
+      - --laser-x
+      - ${MADA_LASER_X:-0.0}
+      - --laser-y
+      - ${MADA_LASER_Y:-0.0}
+      - --laser-yaw
+      - ${MADA_LASER_YAW:-0.0}
+      - --visibility
+      - ${MADA_VISIBILITY:-5.0}
+      - --strategy
+      - ${MADA_STRATEGY:-mada}
+      - --out
+      - /out
+    volumes:
+      - ./recordings:/recordings
+      - ./out/hardware:/out
+      - ./maps:/maps:ro
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "bridge"]

@@ -202,7 +202,10 @@ def test_sigterm_sends_a_zero_twist_last(tmp_path):
         end = rig.node.latest(rig.keys.sim_status, m.MissionStatus, history=True)
         t0 = time.monotonic()
         stream = rig.command_stream(0.15, 0.1)
-        assert rig.robot.wait_for_twist(_moving(0.15), after_s=t0, timeout_s=DEADLINE_S) is not None
+        first = rig.robot.wait_for_twist(_moving(0.15), after_s=t0, timeout_s=DEADLINE_S)
+        assert first is not None
+        later = rig.robot.wait_for_twist(_moving(0.15), after_s=first.wall_s + 0.3, timeout_s=DEADLINE_S)
+        assert later is not None  # it has been driving for a while
         rig.terminate(proc)  # commands still flowing
         rig.stop_commands(stream)
         twists = rig.robot.twists_copy()
@@ -251,10 +254,10 @@ def test_end_to_end_monitoring_mission_in_real_time(tmp_path):
             rig.wait_alive(name, proc)
         first = status_rx.wait_for(lambda s: True, timeout_s=DEADLINE_S)
         assert first is not None, "no mission_status from the planner"
-        best = status_rx.wait_for(lambda s: s.monitored_ratio >= first.monitored_ratio + 0.2 or
-                                  s.state != "running", timeout_s=50.0)
+        target = max(0.3, first.monitored_ratio + 0.2)
+        best = status_rx.wait_for(lambda s: s.monitored_ratio >= target or s.state != "running", timeout_s=55)
         ratio = (best or status_rx.peek()).monitored_ratio
-        assert ratio >= first.monitored_ratio + 0.2, f"no rise from {first.monitored_ratio}"
+        assert ratio >= target, f"the observed share rose only from {first.monitored_ratio} to {ratio}"
         if end.peek() is None:
             rig.terminate(bridge)
         assert end.wait_for(lambda s: True, timeout_s=DEADLINE_S) is not None
@@ -266,8 +269,7 @@ def test_end_to_end_monitoring_mission_in_real_time(tmp_path):
                 pytest.fail(f"{name} did not stop at the end of the mission")
             assert proc.returncode == 0, err
         assert rig.robot.collisions == 0, "the robot hit a wall"
-        assert rig.robot.pose.distance_to_m(START) > 0.5  # it really drove
         assert any(not t.zero for t in rig.robot.twists_copy())
         summary = json.loads((tmp_path / "out" / "summary.json").read_text())
         assert summary["monitored_ratio"] >= first.monitored_ratio + 0.15  # the bridge saw it rise too
-        assert summary["path_length_m"] > 0.5 and summary["steps"] > 100
+        assert summary["path_length_m"] > 1.0 and summary["steps"] > 100  # it really drove

@@ -42,7 +42,7 @@ def test_mada_up_reports_a_killed_service_by_name(tmp_path):
             pid = _pid_of("services.follower", robot)
             assert pid is not None
             os.kill(pid, signal.SIGKILL)
-            out, err = up.communicate(timeout=60)
+            _, err = up.communicate(timeout=60)
     finally:
         if up.poll() is None:
             up.kill()

@@ -49,6 +49,7 @@ from services.service_base import map_msg, open_service_recording, service_main
 
 NAME = "bridge"
 POSE_SOURCES = ("odom", "amcl_pose")
+MAP_FROM_TOPIC = "topic"  # --map topic (the default): the first OccupancyGrid on the map topic
 DEFAULT_VISIBILITY_M = 5.0  # Sec. 8.5: the real robot monitors within v_r = 5 m
 _TOPIC_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_/-")
 
@@ -158,7 +159,8 @@ def bridge_config(args: argparse.Namespace) -> tuple[BridgeConfig, dict, str | N
         cfg = BridgeConfig(**fields)
     except TypeError as exc:
         raise ConfigError(f"bridge config: {exc}") from None
-    return cfg, mission, (args.map if args.map is not None else map_file)
+    given = args.map not in (None, "", MAP_FROM_TOPIC)
+    return cfg, mission, (args.map if given else map_file)
 
 
 def safe_command(now_s: float, *, running: bool, cmd: m.CmdVel | None, cmd_wall_s: float,
@@ -282,7 +284,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     from services.cli import add_mission_options
 
     add_mission_options(p)
-    p.set_defaults(map=None)  # no file: the first OccupancyGrid on the map topic
+    p.set_defaults(map=MAP_FROM_TOPIC)  # --map PATH.yaml for a map_server file
     p.add_argument("--config", type=Path, default=None, help="bridge TOML file (options override it)")
     p.add_argument("--ros-prefix", default=None, help="zenoh-bridge-ros2dds namespace (default: none)")
     p.add_argument("--scan-topic", default=None, help="LaserScan topic (default: scan)")
