@@ -5,6 +5,8 @@
 # A real ROS 2 robot (zenoh-bridge-ros2dds connected to the router; see docs/hardware.md), without
 # the simulator:
 #   MADA_REALTIME=1 docker compose --profile hardware up router perception planner follower bridge
+# The router authenticates every session (user/password) and enforces config/router-acl.json5; the
+# credentials are docker secrets in ./secrets/ (not committed; config/README.md says how to make them).
 name: mada
 
 x-service: &service
@@ -16,9 +18,10 @@ x-service: &service
   environment: &env
     MADA_ROBOT: ${MADA_ROBOT:-robot}
     MADA_CONNECT: tcp/router:7447
-    MADA_ZENOH_MODE: peer
+    MADA_ZENOH_MODE: client  # all traffic through the router, where the access control applies
+    MADA_ZENOH_CONFIG: /run/secrets/zenoh_client.json5  # this service's zenoh user and password
     MADA_RECORDINGS: /recordings
-    MADA_REALTIME: ${MADA_REALTIME:-}
+    MADA_REALTIME: ${MADA_REALTIME:-0}
   volumes:
     - ./recordings:/recordings
   restart: on-failure
@@ -32,15 +35,20 @@ x-service: &service
 services:
   router:
     image: eclipse/zenoh:1.10.2
-    command: ["--config", "/config/router.json5"]
+    command: ["--config", "/config/router-acl.json5"]
     volumes:
       - ./config:/config:ro
+    secrets:
+      - zenoh_users  # /run/secrets/zenoh_users: the user:password dictionary
     ports:
       - "7447:7447"
 
   perception:
     <<: *service
     command: ["mada-perception"]
+    secrets:
+      - source: zenoh_perception
+        target: zenoh_client.json5
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "perception"]
@@ -48,6 +56,9 @@ services:
   planner:
     <<: *service
     command: ["mada-planner"]
+    secrets:
+      - source: zenoh_planner
+        target: zenoh_client.json5
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "planner"]
@@ -55,6 +66,9 @@ services:
   follower:
     <<: *service
     command: ["mada-follower"]
+    secrets:
+      - source: zenoh_follower
+        target: zenoh_client.json5
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "follower"]
@@ -62,6 +76,9 @@ services:
   simulator:
     <<: *service
     restart: "no"
+    secrets:
+      - source: zenoh_simulator
+        target: zenoh_client.json5
     command:
       - mada-simulator
       - --map
@@ -90,6 +107,9 @@ services:
     environment:
       <<: *env
       MADA_REALTIME: "1"
+    secrets:
+      - source: zenoh_bridge
+        target: zenoh_client.json5
     command:
       - mada-bridge
       - --map
@@ -119,3 +139,18 @@ services:
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "bridge"]
+
+# Zenoh credentials (never committed): see config/README.md.
+secrets:
+  zenoh_users:
+    file: ./secrets/zenoh_users.txt
+  zenoh_simulator:
+    file: ./secrets/simulator.json5
+  zenoh_bridge:
+    file: ./secrets/bridge.json5
+  zenoh_perception:
+    file: ./secrets/perception.json5
+  zenoh_planner:
+    file: ./secrets/planner.json5
+  zenoh_follower:
+    file: ./secrets/follower.json5

@@ -134,7 +134,7 @@ def restore_observed(node: Node, observed, timeout_s: float = 2.0) -> int:
     import numpy as np
 
     snap = node.get(node.keys.observed_snapshot, m.ObservedSnapshot, timeout_s=timeout_s)
-    if snap is None or snap.step < 0 or tuple(snap.shape) != tuple(observed.target.shape):
+    if snap is None or tuple(snap.shape) != tuple(observed.target.shape):
         return 0
     n = observed.mark_observed(np.flatnonzero(snap.observed_mask()))
     observed.discard(snap.discarded_mask())
@@ -148,8 +148,9 @@ def serve_observed(node: Node, observed, lock, last: dict) -> None:
 
     def snapshot() -> m.ObservedSnapshot:
         with lock:
+            # before the first step: the (empty) state of step 0
             return m.ObservedSnapshot.from_masks(
-                last["stamp_s"], last["step"], observed.observed, observed.discarded
+                last["stamp_s"], max(last["step"], 0), observed.observed, observed.discarded
             )
 
     node.queryable(node.keys.observed_snapshot, snapshot)

@@ -35,7 +35,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     setup = net.setup
     stage = PerceptionStage(setup.plan, setup.target, setup.perception_config())
     lock = threading.Lock()  # the queryable runs on zenoh's thread, the update on ours
-    last = {"stamp_s": 0.0, "step": -1}
+    last = {"stamp_s": 0.0, "step": -1}  # step of the newest update
     restore_observed(node, stage.observed, timeout_s=1.0)  # a restart resumes from the planner's state
     serve_observed(node, stage.observed, lock, last)
     pub_obs = node.publisher(keys.obstacles, msg_type=m.Obstacles)

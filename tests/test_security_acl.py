@@ -1,0 +1,242 @@
+"""Access control and user-password authentication of the router (issue 6, item 5).
+
+A Python router session loads ``config/router-acl.json5`` (default deny) with a users dictionary
+written in tmp_path; clients authenticate as the services. Only the follower or the operator may
+put velocity commands, only the simulator or the bridge may put scans and poses, nobody may fake
+another service's liveliness token, a wrong password cannot join, and the whole lockstep stack
+(four client-mode services, each with its own credentials) still runs a mission through it.
+
+Every negative check is ordered after a positive one on the same session ("a later allowed
+message arrived, the earlier denied one did not"), so no test waits for something that must not
+happen.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from common import messages as m
+from common.errors import ConfigError
+from common.keys import Keys
+from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+ROUTER_ACL = REPO_ROOT / "config" / "router-acl.json5"
+USERS = {
+    name: f"{name}-secret-{i}"
+    for i, name in enumerate(("simulator", "bridge", "perception", "planner", "follower", "operator"))
+}
+DEADLINE_S = 10.0
+
+
+@pytest.fixture()
+def acl_router(tmp_path):
+    """(endpoint, folder with one <user>.json5 credentials file per user) of a running ACL router."""
+    users = tmp_path / "zenoh_users.txt"
+    users.write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
+    endpoint = loopback_endpoint(free_tcp_port())
+    conf = zenoh.Config.from_file(str(ROUTER_ACL))
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(users)))
+    for user, password in USERS.items():
+        _credentials(tmp_path / f"{user}.json5", user, password)
+    with zenoh.open(conf):
+        yield endpoint, tmp_path
+
+
+def _credentials(path: Path, user: str, password: str) -> Path:
+    path.write_text(json.dumps({"transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}))
+    return path
+
+
+def _node(name: str, keys: Keys, endpoint: str, creds: Path, mode: str = "client") -> Node:
+    return Node(name, keys, ZenohConfig(mode=mode, connect=(endpoint,), config_file=str(creds)))
+
+
+def _cmd(step: int) -> m.CmdVel:
+    return m.CmdVel(stamp_s=0.1 * step, step=step, v_mps=0.3, w_rps=0.0)
+
+
+def _pose(step: int) -> m.Pose:
+    return m.Pose(stamp_s=0.1 * step, step=step, x_m=1.0, y_m=2.0, yaw_rad=0.0, v_mps=0.0, w_rps=0.0)
+
+
+def _empty_obstacles(step: int) -> m.Obstacles:
+    return m.Obstacles(
+        stamp_s=0.1 * step, step=step, track_ids=np.zeros(0, np.int64), positions_xy=np.zeros((0, 2)),
+        velocities_xy=np.zeros((0, 2)), radii_m=np.zeros(0), visible=np.zeros(0, bool),
+        alive=np.zeros(0, bool), points_xy=np.zeros((0, 2)),
+    )
+
+
+def test_the_committed_router_config_denies_by_default_and_requires_passwords():
+    conf = json.loads(str(zenoh.Config.from_file(str(ROUTER_ACL))))
+    acl = conf["access_control"]
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    assert conf["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/run/secrets/zenoh_users"
+    assert conf["transport"]["auth"]["usrpwd"]["password"] is None  # no secret in the repository
+    writers = {p["id"]: p["subjects"] for p in acl["policies"] if "write-cmd-vel" in p["rules"]}
+    assert sorted(s for subs in writers.values() for s in subs) == ["follower", "operator"]
+
+
+def test_only_the_follower_or_operator_reaches_the_simulator_on_cmd_vel(acl_router):
+    endpoint, creds = acl_router
+    keys = Keys("acl")
+    with (
+        _node("simulator", keys, endpoint, creds / "simulator.json5") as sim,
+        _node("perception", keys, endpoint, creds / "perception.json5") as per,
+        _node("follower", keys, endpoint, creds / "follower.json5") as fol,
+        _node("operator", keys, endpoint, creds / "operator.json5") as op,
+    ):
+        cmds = sim.queue(keys.cmd_vel, m.CmdVel, maxlen=100)
+        obstacles = sim.queue(keys.obstacles, m.Obstacles, maxlen=100)
+        rogue = per.publisher(keys.cmd_vel, msg_type=m.CmdVel)
+        per_obs = per.publisher(keys.obstacles, msg_type=m.Obstacles)
+        fol_cmd = fol.publisher(keys.cmd_vel, msg_type=m.CmdVel)
+        op_cmd = op.publisher(keys.cmd_vel, msg_type=m.CmdVel)
+        # the subscription has reached the router once a (repeated) authorised put comes through
+        assert _retry_until(lambda: fol_cmd.put(_cmd(0)), cmds, lambda c: c.step == 0) is not None
+        cmds.drain()
+        rogue.put(_cmd(666))  # denied: perception may not command the robot
+        # a later, allowed message of the same session arrives: the denied one was dropped, not late
+        got_obs = _retry_until(lambda: per_obs.put(_empty_obstacles(7)), obstacles, lambda o: o.step == 7)
+        assert got_obs is not None, "perception's allowed obstacles never arrived"
+        fol_cmd.put(_cmd(1))
+        op_cmd.put(_cmd(2))
+        steps = _steps_until(cmds, 1) | _steps_until(cmds, 2)
+        assert {1, 2} <= steps and 666 not in steps
+        assert sim.counter.rejected(keys.cmd_vel) == 0
+
+
+def test_only_the_robot_side_may_put_scans_and_poses(acl_router):
+    endpoint, creds = acl_router
+    keys = Keys("acl")
+    with (
+        _node("perception", keys, endpoint, creds / "perception.json5") as per,
+        _node("planner", keys, endpoint, creds / "planner.json5") as pla,
+        _node("bridge", keys, endpoint, creds / "bridge.json5") as bri,
+    ):
+        poses = per.queue(keys.pose, m.Pose, maxlen=100)
+        fake = pla.publisher(keys.pose, msg_type=m.Pose)
+        real = bri.publisher(keys.pose, msg_type=m.Pose)
+        assert _retry_until(lambda: real.put(_pose(0)), poses, lambda p: p.step == 0) is not None
+        fake.put(_pose(13))  # denied: the planner may not invent the robot's pose
+        pla_goal_probe = per.queue(keys.mission_status, m.MissionStatus, maxlen=100)
+        status_pub = pla.publisher(keys.mission_status, msg_type=m.MissionStatus)
+        status = m.MissionStatus(stamp_s=0.0, step=5, state="running", monitored_ratio=0.0, detail="")
+        assert _retry_until(lambda: status_pub.put(status), pla_goal_probe, lambda s: s.step == 5) is not None
+        real.put(_pose(1))
+        steps = _steps_until(poses, 1)
+        assert 1 in steps and 13 not in steps
+
+
+def test_a_service_cannot_fake_the_planners_liveliness_token(acl_router):
+    endpoint, creds = acl_router
+    keys = Keys("acl")
+    with _node("follower", keys, endpoint, creds / "follower.json5") as fol:
+        watch = fol.watch_liveliness()
+        with Node("perception", keys, ZenohConfig(mode="client", connect=(endpoint,),
+                  config_file=str(creds / "perception.json5")), announce=False) as per:
+            forged = per.session.liveliness().declare_token(keys.liveliness("planner"))  # denied
+            per.announce()  # its own token, declared after the forged one on the same session
+            assert watch.wait_for(lambda a: "perception" in a, DEADLINE_S)
+            assert "planner" not in watch.alive()
+            forged.undeclare()
+        with _node("planner", keys, endpoint, creds / "planner.json5"):
+            assert watch.wait_for(lambda a: "planner" in a, DEADLINE_S)  # the real planner's passes
+
+
+def test_a_wrong_password_cannot_join(acl_router, tmp_path):
+    endpoint, creds = acl_router
+    keys = Keys("acl")
+    wrong = _credentials(tmp_path / "wrong.json5", "follower", "not-the-password")
+    nobody = tmp_path / "nobody.json5"
+    nobody.write_text("{}")
+    # a client needs the router: the session does not open at all
+    for bad in (wrong, nobody):
+        with pytest.raises(ConfigError, match="cannot open the zenoh session"):
+            _node("follower", keys, endpoint, bad).open()
+    # a peer opens alone (it may have other peers) but the router never accepts it
+    with (
+        _node("simulator", keys, endpoint, creds / "simulator.json5") as sim,
+        _node("follower", keys, endpoint, wrong, mode="peer") as intruder,
+        _node("follower", keys, endpoint, creds / "follower.json5") as fol,
+    ):
+        cmds = sim.queue(keys.cmd_vel, m.CmdVel, maxlen=100)
+        assert list(intruder.session.info.routers_zid()) == []
+        intruder.publisher(keys.cmd_vel, msg_type=m.CmdVel).put(_cmd(99))
+        fol_cmd = fol.publisher(keys.cmd_vel, msg_type=m.CmdVel)
+        fol_cmd.put(_cmd(3))
+        steps = _steps_until(cmds, 3)
+        assert 3 in steps and 99 not in steps
+        assert list(intruder.session.info.routers_zid()) == []
+
+
+def test_the_lockstep_stack_runs_a_mission_through_the_acl_router(acl_router, tmp_path):
+    endpoint, creds = acl_router
+    keys = Keys("acl-stack")
+    out = tmp_path / "out"
+    common = ["--robot", keys.robot, "--connect", endpoint, "--zenoh-mode", "client", "--no-rrd"]
+    procs: dict[str, subprocess.Popen] = {}
+    logs = {}
+    try:
+        for name in ("perception", "planner", "follower", "simulator"):
+            argv = [sys.executable, "-m", f"services.{name}", *common,
+                    "--zenoh-config", str(creds / f"{name}.json5")]
+            if name == "simulator":
+                argv += ["--map", "small", "--seed", "1", "--max-time", "3", "--out", str(out)]
+            logs[name] = (tmp_path / f"{name}.log").open("w")
+            procs[name] = subprocess.Popen(argv, cwd=REPO_ROOT, stdout=logs[name], stderr=subprocess.STDOUT)
+        code = procs["simulator"].wait(timeout=120)
+    finally:
+        _stop(procs)
+        for f in logs.values():
+            f.close()
+    text = {n: (tmp_path / f"{n}.log").read_text() for n in procs}
+    assert code == 0, text["simulator"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 30 and summary["end_reason"] == "timeout", summary
+    for name in ("perception", "planner", "follower"):
+        assert procs[name].returncode == 0, text[name]
+
+
+def _retry_until(put, queue, predicate, timeout_s: float = DEADLINE_S):
+    """Put (again every 0.1 s, until routes are known) until ``queue`` yields a matching message."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        put()
+        got = queue.wait_for(predicate, timeout_s=0.1)  # a condition wait with a deadline
+        if got is not None:
+            return got
+    return None
+
+
+def _steps_until(queue, step: int, timeout_s: float = DEADLINE_S) -> set[int]:
+    """The steps of every message taken from ``queue`` until one of ``step`` (then what is waiting)."""
+    seen: set[int] = set()
+    while step not in seen:
+        msg = queue.take(timeout_s=timeout_s)
+        if msg is None:
+            break
+        seen.add(int(msg.step))
+    return seen | {int(msg.step) for msg in queue.drain()}
+
+
+def _stop(procs: dict[str, subprocess.Popen]) -> None:
+    for p in procs.values():
+        if p.poll() is None:
+            p.terminate()
+    for p in procs.values():
+        try:
+            p.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
