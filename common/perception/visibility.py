@@ -172,7 +172,9 @@ def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: flo
     k = np.arctan2(RY, RX)
     k *= np.float32(1.0 / inc)
     k += np.float32(0.5 * n)
-    lo = np.floor(k - np.float32(0.5)).astype(np.int32)  # beam at or before the bearing
+    frac = k - np.float32(0.5)
+    fl = np.floor(frac)
+    lo = fl.astype(np.int32)  # beam at or before the bearing
     # Between two beams the free range is interpolated when the two returns are close (a wall
     # seen at a grazing angle), and is the nearer one at an occluding edge (a person in front of
     # a far wall): |a - b| <= 0.1 max(a, b) + 0.1 m counts as close.
@@ -183,14 +185,18 @@ def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: flo
         t_a, t_b = free[np.clip(idx, 0, n - 1)], free[np.clip(idx + 1, 0, n - 1)]
     t_a, t_b = t_a.astype(np.float32), t_b.astype(np.float32)
     smooth = np.abs(t_a - t_b) <= 0.1 * np.maximum(t_a, t_b) + 0.1
-    frac = k - np.float32(0.5)
-    frac -= np.floor(frac)
+    frac -= fl
     np.clip(lo, -1, n, out=lo)
     lo += 1
-    a = np.take(t_a, lo)
-    b = np.take(t_b, lo)
-    limit = np.where(np.take(smooth, lo), a + (b - a) * frac, np.minimum(a, b))
-    limit = np.minimum(limit + np.float32(0.5 * res), np.float32(range_m))
+    # per gap between beams: limit = base + slope * frac, i.e. a + (b - a) frac where the two returns
+    # are close and min(a, b) + 0 frac (exactly min(a, b)) at an occluding edge
+    base = np.where(smooth, t_a, np.minimum(t_a, t_b)).astype(np.float32)
+    slope = np.where(smooth, t_b - t_a, np.float32(0.0)).astype(np.float32)
+    limit = np.take(slope, lo)
+    limit *= frac
+    limit += np.take(base, lo)
+    limit += np.float32(0.5 * res)
+    np.minimum(limit, np.float32(range_m), out=limit)
     mask = (dist <= limit) & grid.free[r0:r1, c0:c1]
     if not full_circle:
         mask &= (k >= 0) & (k < np.float32(n))
@@ -214,6 +220,7 @@ class ObservedMap:
         self._target.setflags(write=False)
         self._observed = np.zeros(grid.shape, dtype=bool)
         self._discarded = np.zeros(grid.shape, dtype=bool)
+        self._remaining = target.copy()  # target & ~observed & ~discarded, kept up to date
         self._n_target = int(np.count_nonzero(target))
         self._n_observed_target = 0
 
@@ -237,8 +244,8 @@ class ObservedMap:
 
     @property
     def remaining(self) -> np.ndarray:
-        """Bool [H, W]: target cells still to monitor."""
-        return self._target & ~self._observed & ~self._discarded
+        """Bool [H, W]: target cells still to monitor (a fresh copy, maintained incrementally)."""
+        return self._remaining.copy()
 
     @property
     def target_count(self) -> int:
@@ -262,6 +269,7 @@ class ObservedMap:
         n_new = int(np.count_nonzero(new))
         if n_new:
             obs |= new
+            self._remaining[region.rows, region.cols] &= ~new
             self._n_observed_target += n_new
         return n_new
 
@@ -274,8 +282,10 @@ class ObservedMap:
         r, c = np.nonzero(new)
         if r.size:
             obs |= new
+            self._remaining[region.rows, region.cols] &= ~new
             self._n_observed_target += int(r.size)
-        return np.ravel_multi_index((r + region.rows.start, c + region.cols.start), self.grid.shape).astype(np.int64)
+        flat = np.ravel_multi_index((r + region.rows.start, c + region.cols.start), self.grid.shape)
+        return flat.astype(np.int64)
 
     def mark_observed(self, cells_flat: np.ndarray) -> int:
         """Mark cells (flat indices) observed, e.g. from another process's delta; return the new count."""
@@ -288,6 +298,7 @@ class ObservedMap:
         new = idx[flat_target[idx] & ~flat_obs[idx]]
         new = np.unique(new)
         flat_obs[new] = True
+        self._remaining.reshape(-1)[new] = False
         self._n_observed_target += int(new.size)
         return int(new.size)
 
@@ -296,6 +307,7 @@ class ObservedMap:
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != self._target.shape:
             raise ValueError(f"discard mask shape {mask.shape} differs from the grid {self._target.shape}")
-        new = mask & self.remaining
+        new = mask & self._remaining
         self._discarded |= new
+        self._remaining &= ~new
         return int(np.count_nonzero(new))

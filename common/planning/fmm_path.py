@@ -303,7 +303,9 @@ def descend_path(
 # -- low-level plan: a window, a narrow band that grows, the descent -------------------------------
 
 _READ_RADIUS = 3  # the descent reads T within 3 cells of its accepted points (4x4 patch + a candidate step)
-_BAND_SLACK = 1.25  # a band that holds the start is widened to this times T there, plus a few cells
+_BAND_SLACK = 1.05  # a band that holds the start is widened to this times T there, plus a few cells
+_GUESS = 1.2  # first band: this times the straight-line distance over the mean speed
+_GROWTH = 1.6  # a band that was not enough grows by this factor
 
 
 def _band_ok(reads: _Reads, passable: np.ndarray, valid: np.ndarray, r0: int, c0: int, or_: int, oc: int
@@ -365,7 +367,7 @@ class PathPlan:
 
 
 def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any, or_: int, oc: int,
-                 narrow: float, order: int, speed: np.ndarray, band: bool):
+                 narrow: float, order: int, speed: np.ndarray, band: bool, t_hint: float | None = None):
     """(points, T on its box, box offset in the window) for the plan window ``F`` (map offset or_, oc).
 
     With ``band`` (and no explicit ``narrow``) the FMM runs with a narrow band on the box the band can
@@ -395,20 +397,25 @@ def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any
     f_max, f_min, f_mean = float(f_pos.max()), float(f_pos.min()), float(f_pos.mean())
     s_rc = grid.cells_from_points(start[None])[0] - (or_, oc)
     d = float(np.hypot(*(s_rc - src))) * res
-    t = 2.0 * (d + 4.0 * res) / f_mean  # first guess; grows until the band is enough
     slack = 8.0 * res / f_min  # T over a few cells anywhere
+    known = t_hint is not None and math.isfinite(t_hint) and t_hint > 0  # is T at the start known?
+    # first band: from T at the start in the previous front (same goal), else a guess; it grows as needed
+    t = _BAND_SLACK * t_hint + slack if known else _GUESS * (d + 4.0 * res) / f_mean
     while True:
         rad = math.ceil(1.1 * t * f_max / res) + 4 if t > 0 else max(hw, ww)
         box = (max(0, src[0] - rad), min(hw, src[0] + rad + 1),
                max(0, src[1] - rad), min(ww, src[1] + rad + 1))
         if (box[1] - box[0]) * (box[3] - box[2]) >= 0.6 * hw * ww:
             box = whole
+            if not known:
+                t = 0.0  # a guessed band on the whole window may miss and cost a second run: no band
         T, Td, valid = run(box, t)
         r0, c0 = box[0], box[2]
         if t > 0:
             sr, sc = int(s_rc[0]) - r0, int(s_rc[1]) - c0
             if 0 <= sr < valid.shape[0] and 0 <= sc < valid.shape[1] and valid[sr, sc]:
                 need = _BAND_SLACK * float(Td[sr, sc]) + slack
+                known = True
                 if need > t:  # the start is in, maybe not all that the descent reads: widen once
                     t = need
                     continue
@@ -423,7 +430,83 @@ def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any
             if err is not None:
                 raise err
             return pts, T, (r0, c0)
-        t = 0.0 if box == whole else 2.0 * t  # the band left out cells the descent needs: widen
+        t = 0.0 if box == whole else _GROWTH * t  # the band left out cells the descent needs: widen
+
+
+@dataclass(frozen=True, eq=False)
+class _Front:
+    """The last front computed: T is exact for ``F`` (its window of the map) where ``valid``."""
+
+    key: tuple  # (map shape, resolution, goal cell, order)
+    win: tuple[int, int, int, int]  # map rows r0:r1, cols c0:c1 of F
+    F: np.ndarray  # the window's speed (a private copy)
+    box_rc: tuple[int, int]  # map (row, col) of T's first cell
+    Td: np.ndarray  # T on its box, inf where not valid
+    valid: np.ndarray  # bool, same shape as Td
+
+
+_LAST_FRONT: list[_Front] = []  # at most one entry (the front of the latest plan_path with band)
+_NBHD = 2  # a cell's FMM value depends on cells up to 2 away along the axes (2nd-order stencil)
+
+
+def _reuse_bound(front: _Front, win: tuple[int, int, int, int], F: np.ndarray) -> float:
+    """The travel time below which the cached front is exact for the speed ``F`` on the window ``win``.
+
+    Outside its window the speed counts as 0. Let tau be the smallest cached T within 2 cells of a cell
+    whose speed changed: every cell with T < tau then has the cached value, since the FMM computes it
+    from cells of smaller T only (a changed cell cannot get T < tau: its neighbours have T >= tau).
+    """
+    a0, a1, b0, b1 = front.win
+    n0, n1, m0, m1 = win
+    r0, r1, c0, c1 = min(a0, n0), max(a1, n1), min(b0, m0), max(b1, m1)
+    old = np.zeros((r1 - r0, c1 - c0))
+    new = np.zeros_like(old)
+    old[a0 - r0:a1 - r0, b0 - c0:b1 - c0] = front.F
+    new[n0 - r0:n1 - r0, m0 - c0:m1 - c0] = F
+    cr, cc = np.nonzero(old != new)
+    if cr.size == 0:
+        return math.inf
+    cr = cr + (r0 - front.box_rc[0])  # to T's box
+    cc = cc + (c0 - front.box_rc[1])
+    hb, wb = front.Td.shape
+    k = _NBHD
+    near = (cr >= -k) & (cr < hb + k) & (cc >= -k) & (cc < wb + k)  # changes far off the box: no effect
+    cr, cc = cr[near], cc[near]
+    if cr.size == 0:
+        return math.inf
+    pad = np.pad(front.Td, 2 * k, constant_values=np.inf).ravel()  # box row r is pad row r + 2k
+    wp = wb + 4 * k
+    off = np.arange(k, 3 * k + 1)  # rows r - k .. r + k
+    flat = (cr[:, None] * wp + cc[:, None]) + (off[:, None] * wp + off[None, :]).ravel()[None, :]
+    return float(pad[flat].min())
+
+
+def _from_front(front: _Front, win: tuple[int, int, int, int], F: np.ndarray, start: np.ndarray, *, grid: Any,
+                speed: np.ndarray):
+    """(points, T, box) from the cached front when it is exact where the descent reads; else None."""
+    tau = _reuse_bound(front, win, F)
+    n0, n1, m0, m1 = win
+    br, bc = front.box_rc
+    hb, wb = front.Td.shape
+    valid = front.valid & (front.Td < tau)
+    # cells of the box outside the new window are not part of the new plan
+    ir0, ir1 = min(max(n0 - br, 0), hb), min(max(n1 - br, 0), hb)
+    ic0, ic1 = min(max(m0 - bc, 0), wb), min(max(m1 - bc, 0), wb)
+    inside = np.zeros((hb, wb), dtype=bool)
+    inside[ir0:ir1, ic0:ic1] = True
+    valid &= inside
+    reads = _Reads()
+    try:
+        pts = _descend(front.Td, valid, br, bc, start, grid=grid, step_cells=0.5, max_steps=None, speed=speed,
+                       reads=reads)
+        err = None
+    except PlanningError as exc:
+        pts, err = None, exc
+    if not _band_ok(reads, F > 0, valid, br - n0, bc - m0, n0, m0):
+        return None
+    if err is not None:
+        raise err
+    return pts, np.ma.MaskedArray(front.Td, mask=~valid), (br - n0, bc - m0), valid, tau
 
 
 def plan_path(
@@ -444,7 +527,9 @@ def plan_path(
     doubles until the box covers the map. The path can then not leave the box, which costs
     optimality only when the best way around an obstacle is a detour wider than the margin.
     ``band`` (default; ignored when ``narrow`` > 0) stops the front soon after it passes the robot
-    (see `_window_plan`): the same path and cost, T masked beyond the band.
+    (see `_window_plan`) and reuses the previous call's front when the goal is the same and the speed
+    changed only where it cannot alter what the descent reads (`_reuse_bound`): the same path and
+    cost as without, T masked beyond the band.
     """
     goal = np.asarray(goal_xy, dtype=np.float64).reshape(2)
     start = np.asarray(start_xy, dtype=np.float64).reshape(2)
@@ -454,6 +539,8 @@ def plan_path(
     h, w = grid.shape
     speed = np.asarray(speed)
     margin = None if window_margin_m is None else float(window_margin_m)
+    cache = band and not narrow > 0
+    key = ((h, w), res, (int(goal_rc[0]), int(goal_rc[1])), int(order))
     while True:
         if margin is None:
             r0, r1, c0, c1 = 0, h, 0, w
@@ -463,11 +550,32 @@ def plan_path(
             r0, r1 = max(min(goal_rc[0], s_rc[0]) - m, 0), min(max(goal_rc[0], s_rc[0]) + m + 1, h)
             c0, c1 = max(min(goal_rc[1], s_rc[1]) - m, 0), min(max(goal_rc[1], s_rc[1]) + m + 1, w)
         covers_map = r0 == 0 and c0 == 0 and r1 == h and c1 == w
-        sub = np.asarray(speed, dtype=np.float64) if covers_map else np.ascontiguousarray(
-            speed[r0:r1, c0:c1], dtype=np.float64)  # skfmm needs a contiguous array
+        sub = np.array(speed, dtype=np.float64) if covers_map else np.ascontiguousarray(
+            speed[r0:r1, c0:c1], dtype=np.float64)  # a private copy; skfmm needs a contiguous array
+        win = (int(r0), int(r1), int(c0), int(c1))
         try:
-            pts, T, (br, bc) = _window_plan(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0,
-                                            narrow=narrow, order=order, speed=speed, band=band)
+            reused, front = None, None
+            if cache:
+                front = _LAST_FRONT[0] if _LAST_FRONT else None
+                if front is not None and front.key == key:
+                    reused = _from_front(front, win, sub, start, grid=grid, speed=speed)
+            if reused is not None:
+                pts, T, (br, bc), valid, _tau = reused
+                _LAST_FRONT[:] = [_Front(key, win, sub, front.box_rc, front.Td, valid)]
+            else:
+                hint = None
+                if front is not None and front.key == key:
+                    hr, hc = int(s_rc[0]) - front.box_rc[0], int(s_rc[1]) - front.box_rc[1]
+                    if 0 <= hr < front.Td.shape[0] and 0 <= hc < front.Td.shape[1]:
+                        hint = float(front.Td[hr, hc])
+                pts, T, (br, bc) = _window_plan(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0,
+                                                narrow=narrow, order=order, speed=speed, band=band,
+                                                t_hint=hint)
+                if cache:
+                    Td = np.ma.getdata(T).astype(np.float64, copy=True)
+                    valid = ~np.ma.getmaskarray(T) & np.isfinite(Td)
+                    Td[~valid] = np.inf
+                    _LAST_FRONT[:] = [_Front(key, win, sub, (int(r0 + br), int(c0 + bc)), Td, valid)]
             break
         except GoalUnreachable:
             if covers_map or margin is None:

@@ -209,6 +209,7 @@ class HighLevelPlanner:
         parts = plan.partitions
         self._labels = np.asarray(parts.labels, dtype=np.int64)
         self._labels_flat = self._labels.ravel()
+        self._in_partition = self._labels >= 0  # static: cells of some partition
         self._n = int(np.asarray(parts.points_rc).reshape(-1, 2).shape[0])
         self._points_rc = np.asarray(parts.points_rc, dtype=np.int64).reshape(-1, 2)
         self._points_xy = np.asarray(parts.points_xy, dtype=np.float64).reshape(-1, 2)
@@ -285,7 +286,7 @@ class HighLevelPlanner:
                 f"remaining {remaining.shape} and speed {speed.shape} must match the grid {self._shape}"
             )
         h, w = self._shape
-        rem = remaining & (self._labels >= 0)
+        rem = remaining & self._in_partition
         rem_flat = rem.ravel()
         discard = np.zeros(h * w, dtype=bool)
 
@@ -545,8 +546,7 @@ class HighLevelPlanner:
 
     # -- results -----------------------------------------------------------------------------
     def _decision(self, g: _Goal, reason: str, rem_flat, comp_ok, discard) -> GoalDecision:
-        live = rem_flat & ~discard
-        idx = np.flatnonzero(live)
+        idx = np.flatnonzero(rem_flat & ~discard if discard.any() else rem_flat)
         blocked = int(idx.size - np.count_nonzero(comp_ok[self._near_flat[idx]]))
         return GoalDecision(
             goal_xy=g.xy,

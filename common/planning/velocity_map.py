@@ -70,6 +70,26 @@ def static_speed(plan: Any) -> np.ndarray:
     return speed
 
 
+_FREE_CACHE: OrderedDict[tuple[int, int], tuple[Any, np.ndarray]] = OrderedDict()
+
+
+def _free_speed(plan: Any, n_max: int) -> np.ndarray:
+    """Eq. (6) outside every area, ``D_so + n_max + 1`` on C-space and 0 elsewhere (read-only, cached
+    per plan object and n_max: the areas' n_max changes rarely, so most cycles copy instead of compute)."""
+    key = (id(plan), int(n_max))
+    hit = _FREE_CACHE.get(key)
+    if hit is not None and hit[0] is plan:
+        _FREE_CACHE.move_to_end(key)
+        return hit[1]
+    cspace = np.asarray(plan.cspace_free, dtype=bool)
+    speed = np.where(cspace, np.asarray(plan.d_so_m, dtype=np.float64) + (n_max + 1.0), 0.0)
+    speed.setflags(write=False)
+    _FREE_CACHE[key] = (plan, speed)
+    while len(_FREE_CACHE) > 2 * _STATIC_CACHE_SIZE:
+        _FREE_CACHE.popitem(last=False)
+    return speed
+
+
 def _disc_cells(grid: Any, centres_xy: np.ndarray, radii_m: np.ndarray) -> np.ndarray:
     """Cells (rows, cols) whose centre lies inside any disc; each disc rasterised in its bounding box.
 
@@ -111,22 +131,27 @@ def velocity_map(
     grid = plan.grid
     h, w = grid.shape
     areas = tuple(areas)
-    cspace = np.asarray(plan.cspace_free, dtype=bool)
     if not areas:
         F = np.array(static_speed(plan), dtype=np.float64)  # writable copy
     else:
         n_max = max(int(a.n_obstacles) for a in areas)
-        F = np.where(cspace, np.asarray(plan.d_so_m, dtype=np.float64) + (n_max + 1.0), 0.0)
-        area_speed = np.full((h, w), np.inf)
+        F = np.array(_free_speed(plan, n_max), dtype=np.float64)  # writable copy
+        flats, values = [], []
         for a in areas:  # loop over areas (few), cells handled vectorised
             rc = np.asarray(a.cells_rc, dtype=np.intp).reshape(-1, 2)
             ok = (rc[:, 0] >= 0) & (rc[:, 0] < h) & (rc[:, 1] >= 0) & (rc[:, 1] < w)
             rc = rc[ok]
             value = 0.0 if bool(a.dense) else float(n_max - int(a.n_obstacles) + 1)
-            rows, cols = rc[:, 0], rc[:, 1]
-            area_speed[rows, cols] = np.minimum(area_speed[rows, cols], value)
-        in_area = np.isfinite(area_speed) & cspace
-        F[in_area] = area_speed[in_area]
+            flats.append(rc[:, 0] * w + rc[:, 1])
+            values.append(np.full(rc.shape[0], value))
+        flat, val = np.concatenate(flats), np.concatenate(values)
+        if flat.size:
+            order = np.lexsort((val, flat))  # per cell, the slowest area first
+            flat, val = flat[order], val[order]
+            first = np.concatenate([[True], flat[1:] != flat[:-1]])
+            flat, val = flat[first], val[first]
+            keep = np.asarray(plan.cspace_free, dtype=bool).reshape(-1)[flat]
+            F.reshape(-1)[flat[keep]] = val[keep]
     centres = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
     if centres.shape[0]:
         radii = np.broadcast_to(np.asarray(obstacle_radii_m, dtype=np.float64), (centres.shape[0],))
