@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import skfmm
@@ -40,7 +40,7 @@ from scipy import ndimage
 
 from common.errors import ConfigError
 from common.offline.plan import partition_of
-from common.planning.high_level import GoalDecision
+from common.planning.high_level import GoalDecision, empty_decision, source_cell
 from common.planning.strategies import MadaStrategy, StrategyConfig
 from common.planning.velocity_map import VelocityMapConfig, velocity_map
 
@@ -52,7 +52,6 @@ if TYPE_CHECKING:
 __all__ = ["GreedyConfig", "GreedyStrategy", "MadpStrategy", "PartitionArea"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
-_SOURCE_SEARCH_M = 2.0  # radius searched for a passable source cell when the robot's cell has F = 0
 
 
 # --------------------------------------------------------------------------- Greedy
@@ -138,7 +137,7 @@ class GreedyStrategy:
         robot_xy = np.asarray(view.robot.xy, dtype=np.float64).reshape(2)
 
         passable = speed > 0
-        src = _source_cell(self._plan.grid, robot_xy, passable)
+        src = source_cell(self._plan.grid, robot_xy, passable)
         if src is None:
             comp_ok = np.zeros(h * w, dtype=bool)
         else:
@@ -243,35 +242,10 @@ class GreedyStrategy:
         )
 
     def _empty(self, reason: str, blocked_cells: int, discard: np.ndarray) -> GoalDecision:
-        return GoalDecision(
-            goal_xy=None,
-            goal_rc=None,
-            partition=None,
-            branch=(),
-            branch_costs=None,
-            reason=reason,
-            discard_mask=self._mask(discard),
-            blocked_cells=int(blocked_cells),
-        )
+        return empty_decision(reason, blocked_cells, self._mask(discard))
 
     def _mask(self, discard: np.ndarray) -> np.ndarray | None:
         return discard.reshape(self._shape).copy() if discard.any() else None
-
-
-def _source_cell(grid: Any, robot_xy: np.ndarray, passable: np.ndarray) -> tuple[int, int] | None:
-    """The robot's cell, or the nearest passable cell within 2 m when the robot's cell has F = 0."""
-    h, w = passable.shape
-    rc = grid.cells_from_points(robot_xy.reshape(1, 2))[0]
-    r, c = int(np.clip(rc[0], 0, h - 1)), int(np.clip(rc[1], 0, w - 1))
-    if passable[r, c]:
-        return (r, c)
-    k = max(1, math.ceil(_SOURCE_SEARCH_M / float(grid.resolution_m)))
-    r0, r1, c0, c1 = max(0, r - k), min(h, r + k + 1), max(0, c - k), min(w, c + k + 1)
-    rr, cc = np.nonzero(passable[r0:r1, c0:c1])
-    if rr.size == 0:
-        return None
-    i = int(np.argmin((rr + r0 - r) ** 2 + (cc + c0 - c) ** 2))
-    return (int(rr[i] + r0), int(cc[i] + c0))
 
 
 def _nearest_by_travel_time(

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import skfmm
@@ -380,20 +380,7 @@ class HighLevelPlanner:
 
     # -- Sec. 7.1.1 ------------------------------------------------------------------------
     def _source_cell(self, robot_xy: np.ndarray, passable: np.ndarray) -> tuple[int, int] | None:
-        grid = self._plan.grid
-        h, w = self._shape
-        rc = grid.cells_from_points(robot_xy.reshape(1, 2))[0]
-        r, c = int(np.clip(rc[0], 0, h - 1)), int(np.clip(rc[1], 0, w - 1))
-        if passable[r, c]:
-            return (r, c)
-        k = max(1, math.ceil(_SOURCE_SEARCH_M / self._res))
-        r0, r1, c0, c1 = max(0, r - k), min(h, r + k + 1), max(0, c - k), min(w, c + k + 1)
-        win = passable[r0:r1, c0:c1]
-        if not win.any():
-            return None
-        rr, cc = np.nonzero(win)
-        i = int(np.argmin((rr + r0 - r) ** 2 + (cc + c0 - c) ** 2))
-        return (int(rr[i] + r0), int(cc[i] + c0))
+        return source_cell(self._plan.grid, robot_xy, passable)
 
     def _root_partition(self, src: tuple[int, int]) -> int:
         lab = int(self._labels[src])
@@ -562,19 +549,40 @@ class HighLevelPlanner:
         )
 
     def _empty(self, reason: str, blocked_cells: int, discard: np.ndarray) -> GoalDecision:
-        return GoalDecision(
-            goal_xy=None,
-            goal_rc=None,
-            partition=None,
-            branch=(),
-            branch_costs=None,
-            reason=reason,
-            discard_mask=self._mask(discard),
-            blocked_cells=int(blocked_cells),
-        )
+        return empty_decision(reason, blocked_cells, self._mask(discard))
 
     def _mask(self, discard: np.ndarray) -> np.ndarray | None:
         return discard.reshape(self._shape).copy() if discard.any() else None
+
+
+def source_cell(grid: Any, robot_xy: np.ndarray, passable: np.ndarray) -> tuple[int, int] | None:
+    """The robot's cell, or the nearest passable cell within 2 m when the robot's cell has F = 0."""
+    h, w = passable.shape
+    rc = grid.cells_from_points(np.asarray(robot_xy, dtype=np.float64).reshape(1, 2))[0]
+    r, c = int(np.clip(rc[0], 0, h - 1)), int(np.clip(rc[1], 0, w - 1))
+    if passable[r, c]:
+        return (r, c)
+    k = max(1, math.ceil(_SOURCE_SEARCH_M / float(grid.resolution_m)))
+    r0, r1, c0, c1 = max(0, r - k), min(h, r + k + 1), max(0, c - k), min(w, c + k + 1)
+    rr, cc = np.nonzero(passable[r0:r1, c0:c1])
+    if rr.size == 0:
+        return None
+    i = int(np.argmin((rr + r0 - r) ** 2 + (cc + c0 - c) ** 2))
+    return (int(rr[i] + r0), int(cc[i] + c0))
+
+
+def empty_decision(reason: str, blocked_cells: int, discard_mask: np.ndarray | None) -> GoalDecision:
+    """A decision without a goal ("complete" or "none_reachable")."""
+    return GoalDecision(
+        goal_xy=None,
+        goal_rc=None,
+        partition=None,
+        branch=(),
+        branch_costs=None,
+        reason=reason,
+        discard_mask=discard_mask,
+        blocked_cells=int(blocked_cells),
+    )
 
 
 def _occluded(cells_xy: np.ndarray, eye_xy, occ_xy: np.ndarray, occ_r: np.ndarray) -> np.ndarray:
