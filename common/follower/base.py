@@ -46,8 +46,15 @@ def _paper_factory(plan: Any, robot: RobotConfig, cfg: Any = None) -> Follower:
     return PaperFollower(plan, robot, cfg if cfg is not None else PaperFollowerConfig())
 
 
+def _dwa_factory(plan: Any, robot: RobotConfig, cfg: Any = None) -> Follower:
+    from common.follower.dwa import DwaFollower  # late, as "paper"
+
+    return DwaFollower(plan, robot, cfg)
+
+
 FOLLOWERS: dict[str, FollowerFactory] = {
     "paper": _paper_factory,
+    "dwa": _dwa_factory,  # Dynamic Window Approach (Sec. 8.3.2, 8.4)
 }
 
 

@@ -110,10 +110,38 @@ def _madp(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Stra
     return MadpStrategy(plan, robot=robot, cfg=cfg)
 
 
+def _m_sfmm(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
+    from common.planning.social import MSfmmStrategy  # social imports this module
+
+    return MSfmmStrategy(plan, robot=robot, cfg=cfg)
+
+
+def _mada_sfmm(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
+    from common.planning.social import MadaSfmmStrategy  # social imports this module
+
+    return MadaSfmmStrategy(plan, robot=robot, cfg=cfg)
+
+
+def _cbdb(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
+    from common.planning.cbdb import CbdbStrategy  # cbdb imports this module
+
+    return CbdbStrategy(plan, robot=robot, cfg=cfg)
+
+
+def _dd(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
+    from common.planning.dijkstra import DdStrategy  # dijkstra imports this module
+
+    return DdStrategy(plan, robot=robot, cfg=cfg)
+
+
 STRATEGIES: dict[str, StrategyFactory] = {
     "mada": MadaStrategy,
     "greedy": _greedy,
     "madp": _madp,
+    "m-sfmm": _m_sfmm,  # Sec. 8.4.2 (common.planning.social)
+    "mada-sfmm": _mada_sfmm,  # Sec. 8.4.2 (common.planning.social)
+    "cbdb": _cbdb,  # Sec. 8.4.1 (common.planning.cbdb)
+    "dd": _dd,  # Sec. 8.3.2 Dijkstra + DWA (common.planning.dijkstra)
 }
 
 
