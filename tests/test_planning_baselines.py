@@ -115,7 +115,7 @@ def test_registry_builds_the_three_strategies_and_rejects_unknown_names():
     assert isinstance(built["greedy"], GreedyStrategy)
     assert isinstance(built["madp"], MadpStrategy) and isinstance(built["madp"], MadaStrategy)
     assert set(STRATEGIES) >= {"mada", "greedy", "madp"}
-    with pytest.raises(ConfigError, match="greedy, .*mada, .*madp"):
+    with pytest.raises(ConfigError, match=r"greedy, .*mada, .*madp"):
         make_strategy("bogus", TWO, robot=ROBOT, cfg=CFG)
 
 
