@@ -50,7 +50,7 @@ def test_mada_up_in_real_time_makes_progress(tmp_path):
     assert not summary["collided"]
 
 
-def test_the_robot_stops_within_half_a_second_when_the_planner_dies():
+def test_the_robot_stops_within_half_a_second_when_the_planner_dies(tmp_path):
     keys = Keys("t-watchdog")
     endpoint = loopback_endpoint(free_tcp_port())
     common = ["--robot", keys.robot, "--connect", endpoint, "--no-rrd", "--realtime"]
@@ -78,7 +78,7 @@ def test_the_robot_stops_within_half_a_second_when_the_planner_dies():
                     "--max-time",
                     "120",
                     "--out",
-                    "/tmp/mada-watchdog-test",
+                    str(tmp_path / "out"),
                 ],
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.PIPE,
