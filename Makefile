@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean secrets
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 2; }
@@ -29,3 +29,13 @@ bench: $(STAMP)
 
 clean:
 	rm -rf out recordings .pytest_cache
+
+# Credentials of the access-controlled compose router, one per service (never committed).
+secrets:
+	@test ! -e secrets/zenoh_users.txt || { echo "secrets/ exists; remove it to make new credentials" >&2; exit 1; }
+	mkdir -p secrets && chmod 700 secrets && : > secrets/zenoh_users.txt
+	for u in simulator bridge perception planner follower operator; do \
+	  p=$$(openssl rand -hex 24); echo "$$u:$$p" >> secrets/zenoh_users.txt; \
+	  printf '{ transport: { auth: { usrpwd: { user: "%s", password: "%s" } } } }\n' "$$u" "$$p" > secrets/$$u.json5; \
+	done
+	chmod 600 secrets/*
