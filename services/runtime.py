@@ -567,7 +567,9 @@ class Node:
             rem = _remaining(deadline)
             if rem == 0.0:
                 return None
-            for reply in self.session.get(key, timeout=max(rem, 1e-3)):
+            # a service never asks itself: only other sessions' queryables answer
+            replies = self.session.get(key, timeout=max(rem, 1e-3), allowed_destination=zenoh.Locality.REMOTE)
+            for reply in replies:
                 sample = reply.ok
                 if sample is None:
                     continue  # "not available yet" or a failing queryable: ask again

@@ -87,6 +87,12 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         k, msgs = joined.step, joined.msgs
         if args.realtime:
             deltas = observed_q.drain()
+            arriving = sum(int(d.cells_flat.size) for d in deltas)
+            if deltas and stage.observed.observed_count + arriving < deltas[-1].observed_count - 50:
+                # real time: some deltas were lost (e.g. sent before this subscription was known);
+                # resynchronise from the perception's snapshot
+                with lock:
+                    restore_observed(node, stage.observed, timeout_s=0.5)
             msgs["observed"] = (
                 stage.merge_observed(deltas)
                 if deltas
