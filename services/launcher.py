@@ -112,7 +112,7 @@ def run_up(args: argparse.Namespace) -> UpResult:
             watch.wait_for(lambda a, ref=frozenset(alive): a != ref, timeout_s=0.2)
         if sim.poll() is None:
             print(f"mada up: the mission did not end within {args.timeout:.0f} s; stopping", file=sys.stderr)
-        _stop_all(procs)
+        stop_processes(procs.values())
         for name, p in procs.items():
             if name == "simulator" and p.returncode not in (0, None) and name not in died:
                 died.append(name)
@@ -122,12 +122,14 @@ def run_up(args: argparse.Namespace) -> UpResult:
     return UpResult(code, summary, died, mission_id, args.recordings / mission_id)
 
 
-def _stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 10.0) -> None:
-    for p in procs.values():
+def stop_processes(procs, grace_s: float = 10.0) -> None:
+    """SIGTERM every running process, then SIGKILL those still running after ``grace_s``."""
+    procs = list(procs)
+    for p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGTERM)
     deadline = time.monotonic() + grace_s
-    for p in procs.values():
+    for p in procs:
         try:
             p.wait(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:

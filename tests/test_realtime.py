@@ -14,6 +14,7 @@ import time
 
 from common import messages as m
 from common.keys import Keys
+from services.launcher import stop_processes
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
 DEADLINE_S = 60.0
@@ -95,12 +96,4 @@ def test_the_robot_stops_within_half_a_second_when_the_planner_dies(tmp_path):
             assert all(c is not None and c.v_mps == 0.0 for c in later), "the robot must stay stopped"
             assert watch.wait_for(lambda alive: "planner" not in alive, timeout_s=5.0)
         finally:
-            for p in procs.values():
-                if p.poll() is None:
-                    p.send_signal(signal.SIGTERM)
-            for p in procs.values():
-                try:
-                    p.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+            stop_processes(procs.values(), grace_s=15.0)

@@ -27,6 +27,7 @@ from common.keys import Keys
 from common.mission.runner import run_mission
 from common.mission.summary import comparable
 from services.cli import build_parser, mission_config_from_args
+from services.launcher import stop_processes
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -175,7 +176,7 @@ def test_garbage_on_every_key_does_not_change_the_mission(tmp_path):
             rounds = garbage.rounds
         finally:
             garbage.close()
-            _stop(procs)
+            stop_processes(procs.values())
             for f in logs.values():
                 f.close()
     err = {name: (tmp_path / f"{name}.stderr").read_text() for name in SERVICES}
@@ -192,13 +193,3 @@ def test_garbage_on_every_key_does_not_change_the_mission(tmp_path):
         assert procs[name].returncode == 0, err[name]
 
 
-def _stop(procs: dict[str, subprocess.Popen]) -> None:
-    for p in procs.values():
-        if p.poll() is None:
-            p.terminate()
-    for p in procs.values():
-        try:
-            p.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()

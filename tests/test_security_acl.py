@@ -26,6 +26,7 @@ import zenoh
 from common import messages as m
 from common.errors import ConfigError
 from common.keys import Keys
+from services.launcher import stop_processes
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -197,7 +198,7 @@ def test_the_lockstep_stack_runs_a_mission_through_the_acl_router(acl_router, tm
             procs[name] = subprocess.Popen(argv, cwd=REPO_ROOT, stdout=logs[name], stderr=subprocess.STDOUT)
         code = procs["simulator"].wait(timeout=120)
     finally:
-        _stop(procs)
+        stop_processes(procs.values())
         for f in logs.values():
             f.close()
     text = {n: (tmp_path / f"{n}.log").read_text() for n in procs}
@@ -230,13 +231,3 @@ def _steps_until(queue, step: int, timeout_s: float = DEADLINE_S) -> set[int]:
     return seen | {int(msg.step) for msg in queue.drain()}
 
 
-def _stop(procs: dict[str, subprocess.Popen]) -> None:
-    for p in procs.values():
-        if p.poll() is None:
-            p.terminate()
-    for p in procs.values():
-        try:
-            p.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
