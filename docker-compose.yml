@@ -7,6 +7,10 @@
 #   MADA_REALTIME=1 docker compose --profile hardware up router perception planner follower bridge
 # The router authenticates every session (user/password) and enforces config/router-acl.json5; the
 # credentials are docker secrets in ./secrets/ (not committed; config/README.md says how to make them).
+# Crash and restart: every service keeps its state in ./out/state/<mission_id>/ and docker restarts a
+# crashed one, which resumes where it stopped. The mission id is fixed (MADA_MISSION_ID, default
+# compose-1) so that a restarted simulator finds its state: give each new mission a new id, e.g.
+#   MADA_MISSION_ID=run-2 docker compose up
 name: mada
 
 x-service: &service
@@ -22,8 +26,10 @@ x-service: &service
     MADA_ZENOH_CONFIG: /run/secrets/zenoh_client.json5  # this service's zenoh user and password
     MADA_RECORDINGS: /recordings
     MADA_REALTIME: ${MADA_REALTIME:-0}
+    MADA_STATE_DIR: /state  # step log + snapshots: a service restarted after a crash resumes
   volumes:
     - ./recordings:/recordings
+    - ./out/state:/state
   restart: on-failure
   healthcheck: &health
     test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "planner"]
@@ -75,7 +81,7 @@ services:
 
   simulator:
     <<: *service
-    restart: "no"
+    restart: on-failure  # a crashed simulator resumes the same mission from /state
     secrets:
       - source: zenoh_simulator
         target: zenoh_client.json5
@@ -91,10 +97,13 @@ services:
       - ${MADA_SEED:-0}
       - --strategy
       - ${MADA_STRATEGY:-mada}
+      - --mission-id
+      - ${MADA_MISSION_ID:-compose-1}  # a restart needs the same id; use a new one per mission
       - --out
       - /out
     volumes:
       - ./recordings:/recordings
+      - ./out/state:/state
       - ./out/compose:/out
     healthcheck:
       <<: *health

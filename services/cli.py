@@ -60,6 +60,24 @@ def _fraction(text: str) -> float:
     return value
 
 
+def add_restart_options(p: argparse.ArgumentParser) -> None:
+    """The crash-and-restart options of `mada up` (kept here so that the CLI never imports zenoh)."""
+    p.add_argument(
+        "--state-dir",
+        type=Path,
+        default=None,
+        help="every service keeps its state in DIR/<mission_id>/ (env MADA_STATE_DIR)",
+    )
+    p.add_argument(
+        "--restart",
+        type=int,
+        default=None,
+        metavar="N",
+        help="start a service that died again, up to N times per service; it resumes from its state "
+        "(default state dir: <out>/state) (env MADA_RESTART)",
+    )
+
+
 def add_mission_options(p: argparse.ArgumentParser) -> None:
     """The options shared by `mada mission`, `mada up` and the services."""
     p.add_argument(
@@ -138,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="real-time mode (the world runs at wall-clock speed; default: lockstep)",
     )
+    add_restart_options(p)
 
     p = sub.add_parser("offline", help="draw the offline partition and graph of a map")
     p.add_argument("--map", default="small")

@@ -4,6 +4,12 @@ The launcher runs a Zenoh router in its own process (listening on tcp/127.0.0.1:
 multicast), starts the simulator, perception, planner and follower services connected to it,
 watches their liveliness tokens, waits for the simulator to finish the mission, then stops every
 process (SIGTERM, then SIGKILL after a grace period) and reports any service that died.
+
+With ``--state-dir DIR`` (or ``MADA_STATE_DIR``) every service keeps its state in
+``DIR/<mission_id>/`` (services/checkpoint.py). With ``--restart N`` (or ``MADA_RESTART=N``) a
+service that dies is started again with the same options, up to N times per service, and
+resumes from that state (by default ``<out>/state``, removed once the mission ended well); it is
+reported by name. Without ``--restart`` a dead service stops a lockstep mission, as before.
 """
 
 from __future__ import annotations
@@ -11,14 +17,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
+from common.errors import UserInputError
 from common.keys import Keys
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
@@ -29,9 +37,30 @@ SERVICES = ("perception", "planner", "follower", "simulator")  # the simulator l
 class UpResult:
     exit_code: int
     summary: dict | None
-    died: list[str]  # services that exited with an error before the mission ended
+    died: list[str]  # services that exited with an error before the mission ended (not restarted)
     mission_id: str
     recordings: Path
+    restarted: dict[str, int] = field(default_factory=dict)  # service -> times it was started again
+
+
+def restart_settings(args: argparse.Namespace) -> tuple[int, Path | None, bool]:
+    """(restarts per service, state dir or None, whether the state dir is the default one)."""
+    restart = getattr(args, "restart", None)
+    if restart is None:
+        text = os.environ.get("MADA_RESTART", "").strip()
+        try:
+            restart = int(text) if text else 0
+        except ValueError:
+            raise UserInputError(f"MADA_RESTART must be a whole number, got {text!r}") from None
+    if restart < 0:
+        raise UserInputError(f"--restart must be >= 0, got {restart}")
+    state_dir = getattr(args, "state_dir", None)
+    if state_dir is None and os.environ.get("MADA_STATE_DIR"):
+        state_dir = Path(os.environ["MADA_STATE_DIR"])
+    default = state_dir is None and restart > 0
+    if default:
+        state_dir = Path(args.out) / "state"
+    return restart, state_dir, default
 
 
 def mission_argv(args: argparse.Namespace) -> list[str]:
@@ -72,12 +101,17 @@ def run_up(args: argparse.Namespace) -> UpResult:
     port = free_tcp_port()
     endpoint = loopback_endpoint(port)
     robot = args.robot
+    restart_max, state_dir, default_state = restart_settings(args)
     common = ["--robot", robot, "--connect", endpoint, "--recordings", str(args.recordings)]
     if args.no_rrd:
         common.append("--no-rrd")
     if getattr(args, "realtime", False):
         common.append("--realtime")
+    if state_dir is not None:
+        common += ["--state-dir", str(state_dir)]
     procs: dict[str, subprocess.Popen] = {}
+    argvs: dict[str, list[str]] = {}
+    restarted: dict[str, int] = {}
     died: list[str] = []
     lost: list[str] = []
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -90,18 +124,33 @@ def run_up(args: argparse.Namespace) -> UpResult:
                 argv += [*mission_argv(args), "--mission-id", mission_id, "--out", str(args.out)]
             if name == "planner":
                 argv += ["--figure", str(args.out / "summary.png")]
+            argvs[name] = argv
             procs[name] = subprocess.Popen(argv, env=env)
         print(f"mada up: mission {mission_id} on {endpoint}; services {', '.join(SERVICES)}", flush=True)
-        sim = procs["simulator"]
         seen_alive: set[str] = set()
         deadline = time.monotonic() + args.timeout
-        while sim.poll() is None and time.monotonic() < deadline:
+        while time.monotonic() < deadline:
+            sim = procs["simulator"]
+            if sim.poll() == 0:
+                break  # the mission is over
             alive = watch.alive()
             seen_alive |= set(alive) & set(SERVICES)
-            for name, p in procs.items():
-                if name != "simulator" and p.poll() is not None and p.returncode != 0 and name not in died:
-                    died.append(name)
-                    print(f"mada up: service {name} died (exit {p.returncode})", file=sys.stderr, flush=True)
+            for name, p in list(procs.items()):
+                if p.poll() is None or p.returncode == 0 or name in died:
+                    continue
+                if restarted.get(name, 0) < restart_max:
+                    restarted[name] = restarted.get(name, 0) + 1
+                    print(f"mada up: service {name} died (exit {p.returncode}); restarting it "
+                          f"({restarted[name]}/{restart_max})", file=sys.stderr, flush=True)
+                    procs[name] = subprocess.Popen(argvs[name], env=env)
+                    seen_alive.discard(name)
+                    if name in lost:
+                        lost.remove(name)
+                    continue
+                died.append(name)
+                print(f"mada up: service {name} died (exit {p.returncode})", file=sys.stderr, flush=True)
+            if "simulator" in died:
+                break
             for name in sorted(seen_alive - set(alive) - set(lost)):
                 lost.append(name)
                 print(f"mada up: service {name} lost its liveliness token", file=sys.stderr, flush=True)
@@ -110,6 +159,7 @@ def run_up(args: argparse.Namespace) -> UpResult:
                 print(f"mada up: stopping the mission: {', '.join(died)} died", file=sys.stderr, flush=True)
                 break
             watch.wait_for(lambda a, ref=frozenset(alive): a != ref, timeout_s=0.2)
+        sim = procs["simulator"]
         if sim.poll() is None:
             print(f"mada up: the mission did not end within {args.timeout:.0f} s; stopping", file=sys.stderr)
         stop_processes(procs.values())
@@ -119,7 +169,9 @@ def run_up(args: argparse.Namespace) -> UpResult:
     summary_path = args.out / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() and sim.returncode == 0 else None
     code = 0 if summary is not None and not died else 1
-    return UpResult(code, summary, died, mission_id, args.recordings / mission_id)
+    if code == 0 and default_state and state_dir is not None:
+        shutil.rmtree(state_dir / mission_id, ignore_errors=True)  # the mission ended: nothing to resume
+    return UpResult(code, summary, died, mission_id, args.recordings / mission_id, restarted)
 
 
 def stop_processes(procs, grace_s: float = 10.0) -> None:
@@ -145,6 +197,9 @@ def run_up_command(args: argparse.Namespace) -> int:
         print_summary(result.summary, out=args.out)
         if not args.no_rrd:
             print(f"recordings: {result.recordings}/*.rrd  (open with: rerun {result.recordings}/*.rrd)")
+    if result.restarted:
+        again = ", ".join(f"{name} ({n}x)" for name, n in sorted(result.restarted.items()))
+        print(f"mada up: services restarted: {again}", file=sys.stderr)
     if result.died:
         print(f"mada up: services that died: {', '.join(result.died)}", file=sys.stderr)
     return result.exit_code

@@ -2,7 +2,7 @@
 
 Options can also come from environment variables (for docker compose): ``MADA_ROBOT``,
 ``MADA_ZENOH_MODE``, ``MADA_LISTEN``, ``MADA_CONNECT`` (comma-separated endpoints),
-``MADA_ZENOH_CONFIG``, ``MADA_RECORDINGS``, ``MADA_VIEWER``.
+``MADA_ZENOH_CONFIG``, ``MADA_RECORDINGS``, ``MADA_VIEWER``, ``MADA_STATE_DIR``.
 """
 
 from __future__ import annotations
@@ -79,6 +79,34 @@ def add_service_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--step-timeout", type=float, default=60.0, help="seconds to wait for one step's inputs")
 
 
+def add_state_options(p: argparse.ArgumentParser) -> None:
+    """``--state-dir`` and ``--snapshot-s``: the services that can resume after a crash."""
+    p.add_argument(
+        "--state-dir",
+        type=Path,
+        default=Path(os.environ["MADA_STATE_DIR"]) if os.environ.get("MADA_STATE_DIR") else None,
+        help="keep this service's state in DIR/<mission_id>/ (step log + snapshots): a restart resumes "
+        "where it stopped (see services/checkpoint.py)",
+    )
+    p.add_argument(
+        "--snapshot-s",
+        type=_non_negative_float,
+        default=2.0,
+        help="with --state-dir: snapshot the state once the steps since the last snapshot took this "
+        "many seconds of computation (bounds the replay on restart)",
+    )
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (value >= 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
+    return value
+
+
 def zenoh_config_from_args(args: argparse.Namespace) -> ZenohConfig:
     return ZenohConfig(
         mode=args.zenoh_mode,
@@ -125,30 +153,49 @@ def fetch_setup(node: Node, timeout_s: float) -> NetworkSetup:
     return NetworkSetup(cfg_msg.mission_id, setup_from_grid(cfg, grid_of(map_in)))
 
 
+def fetch_snapshot(node: Node, shape: tuple[int, int], timeout_s: float = 2.0) -> m.ObservedSnapshot | None:
+    """The cells seen (and discarded) so far, from whichever other service holds them (or None)."""
+    snap = node.get(node.keys.observed_snapshot, m.ObservedSnapshot, timeout_s=timeout_s)
+    if snap is None or tuple(snap.shape) != tuple(shape):
+        return None
+    return snap
+
+
+def apply_snapshot(observed, snap: m.ObservedSnapshot) -> int:
+    """Merge a snapshot into an ObservedMap; the number of cells it added."""
+    import numpy as np
+
+    n = observed.mark_observed(np.flatnonzero(snap.observed_mask()))
+    observed.discard(snap.discarded_mask())
+    return n
+
+
 def restore_observed(node: Node, observed, timeout_s: float = 2.0) -> int:
     """A late-joining or restarted service asks for the cells seen (and discarded) so far.
 
     Any service holding the mission state answers `observed_snapshot`; at the start of a mission
     the snapshot is empty. Returns the number of cells restored.
     """
-    import numpy as np
-
-    snap = node.get(node.keys.observed_snapshot, m.ObservedSnapshot, timeout_s=timeout_s)
-    if snap is None or tuple(snap.shape) != tuple(observed.target.shape):
+    snap = fetch_snapshot(node, observed.target.shape, timeout_s=timeout_s)
+    if snap is None:
         return 0
-    n = observed.mark_observed(np.flatnonzero(snap.observed_mask()))
-    observed.discard(snap.discarded_mask())
+    n = apply_snapshot(observed, snap)
     if n:
         node.log(f"restored {n} observed cells from the snapshot of step {snap.step}")
     return n
 
 
 def serve_observed(node: Node, observed, lock, last: dict) -> None:
-    """Answer `observed_snapshot` with this service's observed / discarded cells."""
+    """Answer `observed_snapshot` with this service's observed / discarded cells.
+
+    Before the first step the answer is the (empty) state of step 0. The perception and the
+    planner ask on their first step, not at start-up: by then every service of the lockstep
+    stack has declared this queryable (the simulator starts only once all are alive, and they
+    announce after declaring it), so the answer comes at once instead of after a timeout.
+    """
 
     def snapshot() -> m.ObservedSnapshot:
         with lock:
-            # before the first step: the (empty) state of step 0
             return m.ObservedSnapshot.from_masks(
                 last["stamp_s"], max(last["step"], 0), observed.observed, observed.discarded
             )
@@ -156,14 +203,25 @@ def serve_observed(node: Node, observed, lock, last: dict) -> None:
     node.queryable(node.keys.observed_snapshot, snapshot)
 
 
-def open_service_recording(args: argparse.Namespace, mission_id: str, service: str):
-    """The service's Rerun recording (file or viewer), or None with --no-rrd."""
+def open_service_recording(
+    args: argparse.Namespace, mission_id: str, service: str, *, resumed_at: int | None = None
+):
+    """The service's Rerun recording (file or viewer), or None with --no-rrd.
+
+    A service resumed after step k writes ``<service>.resumed-<k>.rrd`` beside the recording of
+    the process that died, which stays as it was (readable, up to what it had flushed).
+    """
     if args.no_rrd and not args.viewer:
         return None
     from services.viz.rerun_log import open_recording
 
     out_dir = None if args.viewer else args.recordings / mission_id
-    return open_recording(mission_id, service=service, out_dir=out_dir, connect=args.viewer)
+    name = service if resumed_at is None else f"{service}.resumed-{resumed_at}"
+    n = 1
+    while resumed_at is not None and out_dir is not None and (out_dir / f"{name}.rrd").exists():
+        n += 1  # resumed twice after the same step: never overwrite a recording
+        name = f"{service}.resumed-{resumed_at}-{n}"
+    return open_recording(mission_id, service=name, out_dir=out_dir, connect=args.viewer)
 
 
 def service_main(

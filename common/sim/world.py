@@ -19,6 +19,7 @@ seed gives bit-identical people trajectories and scans.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 
@@ -79,6 +80,24 @@ class Simulator:
             cfg=cfg,
             rng=self._rng,
         )
+
+    # -- snapshots (services/checkpoint.py) ----------------------------------
+    def __getstate__(self) -> dict:
+        """The world's state without what the grid and the config rebuild (the blocked field and
+        the laser's ray tables, ~11 MB on `small`); the RNG, robot and crowd travel whole."""
+        state = self.__dict__.copy()
+        state["_field"] = None
+        state["_laser"] = None
+        crowd = copy.copy(self._crowd)
+        crowd.field = None
+        state["_crowd"] = crowd
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._field = BlockedField.from_grid(self.grid)
+        self._laser = LaserModel(self._field, self.cfg)
+        self._crowd.field = self._field
 
     # -- state ---------------------------------------------------------------
     @property

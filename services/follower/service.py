@@ -1,6 +1,8 @@
 """The follower service: wraps `common.mission.follower_stage.FollowerStage` (Sec. 7.2.3).
 
-Reads pose, path and obstacles of step k; publishes cmd_vel_k.
+Reads pose, path and obstacles of step k; publishes cmd_vel_k. With `--state-dir` (lockstep) it
+logs every step and snapshots its state (services/checkpoint.py) and resumes after a crash; in
+real-time mode its state is only the progress along the newest path, which the next path resets.
 """
 
 from __future__ import annotations
@@ -9,16 +11,19 @@ import argparse
 import threading
 import time
 from collections.abc import Sequence
+from typing import ClassVar
 
 import numpy as np
 
 from common import messages as m
 from common.mission.follower_stage import FollowerStage
+from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import StepJoiner
 from services.runtime import Node
-from services.service_base import fetch_setup, open_service_recording, service_main
+from services.service_base import add_state_options, fetch_setup, open_service_recording, service_main
 
 NAME = "follower"
+CACHE_STEPS = 8  # commands kept to answer a resent step
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -34,6 +39,26 @@ def configure(p: argparse.ArgumentParser) -> None:
         default=1.0,
         help="real-time watchdog: zero velocity when the path is older than this, s",
     )
+    add_state_options(p)
+
+
+class FollowerState:
+    """What the service holds between steps (lockstep): the stage and its recent commands."""
+
+    RECORD: ClassVar[dict[str, type]] = {"pose": m.Pose, "path": m.Path, "obstacles": m.Obstacles}
+
+    def __init__(self, stage: FollowerStage) -> None:
+        self.stage = stage
+        self.cache: dict[int, m.CmdVel] = {}
+
+    def step(self, k: int, msgs: dict) -> m.CmdVel:
+        cmd = self.stage.update(msgs["pose"], msgs["path"], msgs["obstacles"])
+        self.cache[k] = cmd
+        self.cache.pop(k - CACHE_STEPS, None)
+        return cmd
+
+    def replay(self, k: int, record: dict) -> None:
+        self.step(k, unpack_messages(record, self.RECORD))
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
@@ -53,32 +78,45 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                 "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
             }
         )
+        store = open_store(args, net.mission_id, NAME, setup)
+        state, resumed = resume(store, FollowerState(stage), node.log)
+        if resumed is not None:
+            resume_joiner(joiner, resumed.last_step)
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
     node.announce()
 
-    rec = open_service_recording(args, net.mission_id, NAME)
     if args.realtime:
+        rec = open_service_recording(args, net.mission_id, NAME)
         watch = node.watch_liveliness()  # a planner that dies (even SIGKILL) drops its token at once
         _run_realtime(args, cfg.dt_s, stage, pub_cmd, (pose_rx, path_rx, obs_rx), watch, end, stop, rec)
         return 0
-    cache: dict[int, m.CmdVel] = {}
+    rec = open_service_recording(
+        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None
+    )
     while not stop.is_set() and end.peek() is None:
         joined = joiner.next(0.25, stop=stop)
         if joined is None:
             continue
         k, msgs = joined.step, joined.msgs
+        compute_s = None
         if joined.duplicate:
-            cmd = cache.get(k)
+            cmd = state.cache.get(k)
         else:
-            cmd = stage.update(msgs["pose"], msgs["path"], msgs["obstacles"])
-            cache[k] = cmd
-            cache.pop(k - 8, None)
+            t0 = time.perf_counter()
+            if store is not None:  # write-ahead: the inputs of step k, before they change the state
+                store.log_step(k, pack_messages(msgs))
+            cmd = state.step(k, msgs)
+            compute_s = time.perf_counter() - t0
             if rec is not None:
                 _log_cmd(rec, cmd)
         if cmd is not None:
             pub_cmd.put(cmd)
+        if store is not None and compute_s is not None:  # after publishing: the log already holds step k
+            store.step_done(k, compute_s, lambda: state, node.log)
     if rec is not None:
         rec.flush()
+    if store is not None:
+        store.close()
     return 0
 
 

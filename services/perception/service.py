@@ -1,43 +1,80 @@
 """The perception service: wraps `common.mission.perception_stage.PerceptionStage`.
 
 Reads scan and pose of step k, publishes obstacles_k, dynamic_areas_k and observed_k. Answers
-`observed_snapshot` queries (the cells seen so far) for a planner that restarts.
+`observed_snapshot` queries (the cells seen so far) for a planner that restarts. With
+`--state-dir` it logs every step and snapshots its state (services/checkpoint.py): killed and
+started again, it resumes where it stopped, tracks and dynamic-area history included.
 """
 
 from __future__ import annotations
 
 import argparse
 import threading
+import time
 from collections.abc import Sequence
+from typing import ClassVar
 
 from common import messages as m
 from common.mission.perception_stage import PerceptionOutput, PerceptionStage
+from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
 from services.service_base import (
+    add_state_options,
+    apply_snapshot,
     fetch_setup,
+    fetch_snapshot,
     open_service_recording,
-    restore_observed,
     serve_observed,
     service_main,
 )
 
 NAME = "perception"
+CACHE_STEPS = 8  # outputs kept to answer a resent step
 
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--observed-every", type=int, default=10, help="log the observed overlay every N steps")
+    add_state_options(p)
+
+
+class PerceptionState:
+    """What the service holds between steps: the stage, its recent outputs, the last step."""
+
+    RECORD: ClassVar[dict[str, type]] = {"scan": m.Scan, "pose": m.Pose, "restored": m.ObservedSnapshot}
+
+    def __init__(self, stage: PerceptionStage) -> None:
+        self.stage = stage
+        self.cache: dict[int, PerceptionOutput] = {}
+        self.last = {"stamp_s": 0.0, "step": -1}  # step of the newest update
+        self.restored_cells = 0  # cells the last restored snapshot added
+
+    def step(
+        self, k: int, scan: m.Scan, pose: m.Pose, restored: m.ObservedSnapshot | None
+    ) -> PerceptionOutput:
+        if restored is not None:
+            self.restored_cells = apply_snapshot(self.stage.observed, restored)
+        out = self.stage.update(scan, pose)
+        self.last.update(stamp_s=out.observed.stamp_s, step=k)
+        self.cache[k] = out
+        self.cache.pop(k - CACHE_STEPS, None)
+        return out
+
+    def replay(self, k: int, record: dict) -> None:
+        msgs = unpack_messages(record, self.RECORD)
+        self.step(k, msgs["scan"], msgs["pose"], msgs.get("restored"))
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     keys = node.keys
     net = fetch_setup(node, args.startup_timeout)
     setup = net.setup
-    stage = PerceptionStage(setup.plan, setup.target, setup.perception_config())
+    store = open_store(args, net.mission_id, NAME, setup)
+    fresh = PerceptionState(PerceptionStage(setup.plan, setup.target, setup.perception_config()))
+    state, resumed = resume(store, fresh, node.log)
+    stage = state.stage
     lock = threading.Lock()  # the queryable runs on zenoh's thread, the update on ours
-    last = {"stamp_s": 0.0, "step": -1}  # step of the newest update
-    restore_observed(node, stage.observed, timeout_s=1.0)  # a restart resumes from the planner's state
-    serve_observed(node, stage.observed, lock, last)
+    serve_observed(node, stage.observed, lock, state.last)
     pub_obs = node.publisher(keys.obstacles, msg_type=m.Obstacles)
     pub_areas = node.publisher(keys.dynamic_areas, msg_type=m.DynamicAreas)
     pub_seen = node.publisher(keys.observed, msg_type=m.ObservedDelta)
@@ -52,30 +89,45 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                 "pose": node.queue(keys.pose, m.Pose, maxlen=256),
             }
         )
+        if resumed is not None:
+            resume_joiner(inputs, resumed.last_step)
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
     node.announce()
 
     log = None
-    rec = open_service_recording(args, net.mission_id, NAME)
+    rec = open_service_recording(
+        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None
+    )
     if rec is not None:
         from services.viz.rerun_log import MissionLogger
 
         log = MissionLogger(rec, setup.scenario.grid)
-    cache: dict[int, PerceptionOutput] = {}
+    ask_peers = resumed is None  # a late or restarted service without stored state asks the planner
 
     while not stop.is_set() and end.peek() is None:
         joined = inputs.next(0.25, stop=stop)
         if joined is None:
             continue
         k = joined.step
+        compute_s = None
         if joined.duplicate:
-            out = cache.get(k)
+            out = state.cache.get(k)
         else:
+            scan, pose = joined.msgs["scan"], joined.msgs["pose"]
+            restored = None
+            if ask_peers:  # on the first step: every peer's queryable is declared by then
+                ask_peers = False
+                restored = fetch_snapshot(node, stage.observed.target.shape, timeout_s=1.0)
+            t0 = time.perf_counter()
+            if store is not None:  # write-ahead: what enters the state at step k, before it does
+                msgs = {"scan": scan, "pose": pose} | ({"restored": restored} if restored is not None else {})
+                store.log_step(k, pack_messages(msgs))
             with lock:
-                out = stage.update(joined.msgs["scan"], joined.msgs["pose"])
-                last.update(stamp_s=out.observed.stamp_s, step=k)
-            cache[k] = out
-            cache.pop(k - 8, None)
+                out = state.step(k, scan, pose, restored)
+            compute_s = time.perf_counter() - t0
+            if restored is not None and state.restored_cells:
+                n = state.restored_cells
+                node.log(f"restored {n} observed cells from the snapshot of step {restored.step}")
             if log is not None:
                 log.set_time(k, out.obstacles.stamp_s)
                 log.log_obstacles(out.obstacles)
@@ -87,8 +139,12 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         pub_obs.put(out.obstacles)
         pub_areas.put(out.areas)
         pub_seen.put(out.observed)
+        if store is not None and compute_s is not None:  # after publishing: the log already holds step k
+            store.step_done(k, compute_s, lambda: state, node.log)
     if rec is not None:
         rec.flush()
+    if store is not None:
+        store.close()
     return 0
 
 

@@ -2,30 +2,38 @@
 
 Reads pose, obstacles, dynamic areas and observed cells of step k; publishes goal_k, path_k and
 mission_status_k. Logs the partitions, the graph, the goal, the path and the planning time.
+With `--state-dir` it logs every step and snapshots its state (services/checkpoint.py): killed
+and started again, it resumes where it stopped (tree, goal, branch, counters, path, FMM front).
 """
 
 from __future__ import annotations
 
 import argparse
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 from common import messages as m
 from common.mission.planner_stage import PlannerOutput, PlannerStage
+from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
 from services.service_base import (
+    add_state_options,
+    apply_snapshot,
     fetch_setup,
+    fetch_snapshot,
     open_service_recording,
-    restore_observed,
     serve_observed,
     service_main,
 )
 
 NAME = "planner"
+CACHE_STEPS = 8  # outputs kept to answer a resent step
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -35,16 +43,57 @@ def configure(p: argparse.ArgumentParser) -> None:
         default=None,
         help="write the mission picture (map, seen space, path, dynamic areas) here at the end",
     )
+    add_state_options(p)
+
+
+class PlannerState:
+    """What the service holds between steps: the stage, its recent outputs, the figure's trace."""
+
+    RECORD: ClassVar[dict[str, type]] = {
+        "pose": m.Pose,
+        "obstacles": m.Obstacles,
+        "areas": m.DynamicAreas,
+        "observed": m.ObservedDelta,
+        "restored": m.ObservedSnapshot,
+    }
+
+    def __init__(self, stage: PlannerStage, trace: _Trace | None) -> None:
+        self.stage = stage
+        self.trace = trace
+        self.cache: dict[int, PlannerOutput] = {}
+        self.last = {"stamp_s": 0.0, "step": -1}  # step of the newest update
+        self.restored_cells = 0  # cells the last restored snapshot added
+
+    def step(self, k: int, msgs: dict, restored: m.ObservedSnapshot | None) -> PlannerOutput:
+        if restored is not None:
+            # this step's own cells first (update marks them again, a no-op), so the count is what
+            # the snapshot adds: on a normal first step the perception's snapshot holds just these
+            self.stage.observed.mark_observed(msgs["observed"].cells_flat)
+            self.restored_cells = apply_snapshot(self.stage.observed, restored)
+        out = self.stage.update(msgs["pose"], msgs["obstacles"], msgs["areas"], msgs["observed"])
+        self.last.update(stamp_s=out.status.stamp_s, step=k)
+        self.cache[k] = out
+        self.cache.pop(k - CACHE_STEPS, None)
+        if self.trace is not None:
+            self.trace.add(msgs["pose"], msgs["obstacles"], msgs["areas"])
+        return out
+
+    def replay(self, k: int, record: dict) -> None:
+        msgs = unpack_messages(record, self.RECORD)
+        self.step(k, msgs, msgs.get("restored"))
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     keys = node.keys
     net = fetch_setup(node, args.startup_timeout)
     setup = net.setup
+    store = open_store(args, net.mission_id, NAME, setup)
     stage = PlannerStage(setup.plan, setup.target, setup.cfg, visibility_range_m=setup.visibility_range_m)
-    lock, last = threading.Lock(), {"stamp_s": 0.0, "step": -1}
-    restore_observed(node, stage.observed, timeout_s=1.0)  # a late join or restart resumes the mission state
-    serve_observed(node, stage.observed, lock, last)
+    fresh = PlannerState(stage, _Trace() if args.figure is not None else None)
+    state, resumed = resume(store, fresh, node.log)
+    stage = state.stage
+    lock = threading.Lock()  # the queryable runs on zenoh's thread, the update on ours
+    serve_observed(node, stage.observed, lock, state.last)
     pub_goal = node.publisher(keys.goal, msg_type=m.Goal)
     pub_path = node.publisher(keys.path, msg_type=m.Path)
     pub_status = node.publisher(keys.mission_status, msg_type=m.MissionStatus)
@@ -67,32 +116,38 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                 "observed": observed_q,
             }
         )
+        if resumed is not None:
+            resume_joiner(inputs, resumed.last_step)
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
     node.announce()
 
     log = None
-    rec = open_service_recording(args, net.mission_id, NAME)
+    rec = open_service_recording(
+        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None
+    )
     if rec is not None:
         from services.viz.rerun_log import MissionLogger
 
         log = MissionLogger(rec, setup.scenario.grid)
         log.log_map(setup.plan)
-    cache: dict[int, PlannerOutput] = {}
-    trace = _Trace() if args.figure is not None else None
+    ask_peers = resumed is None  # a late or restarted planner without stored state asks the perception
 
     while not stop.is_set() and end.peek() is None:
         joined = inputs.next(0.25, stop=stop)
         if joined is None:
             continue
         k, msgs = joined.step, joined.msgs
+        restored = None
+        if ask_peers and not joined.duplicate:  # first step: every peer's queryable is declared by then
+            ask_peers = False
+            restored = fetch_snapshot(node, stage.observed.target.shape, timeout_s=1.0)
         if args.realtime:
             deltas = observed_q.drain()
             arriving = sum(int(d.cells_flat.size) for d in deltas)
             if deltas and stage.observed.observed_count + arriving < deltas[-1].observed_count - 50:
                 # real time: some deltas were lost (e.g. sent before this subscription was known);
                 # resynchronise from the perception's snapshot
-                with lock:
-                    restore_observed(node, stage.observed, timeout_s=0.5)
+                restored = fetch_snapshot(node, stage.observed.target.shape, timeout_s=0.5) or restored
             msgs["observed"] = (
                 stage.merge_observed(deltas)
                 if deltas
@@ -105,28 +160,38 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                     target_count=0,
                 )
             )
+        compute_s = None
         if joined.duplicate:
-            out = cache.get(k)
+            out = state.cache.get(k)
         else:
+            t0 = time.perf_counter()
+            if store is not None:  # write-ahead: what enters the state at step k, before it does
+                logged = {name: msgs[name] for name in ("pose", "obstacles", "areas", "observed")}
+                if restored is not None:
+                    logged["restored"] = restored
+                store.log_step(k, pack_messages(logged))
             with lock:
-                out = stage.update(msgs["pose"], msgs["obstacles"], msgs["areas"], msgs["observed"])
-                last.update(stamp_s=out.status.stamp_s, step=k)
-            cache[k] = out
-            cache.pop(k - 8, None)
+                out = state.step(k, msgs, restored)
+            compute_s = time.perf_counter() - t0
+            if restored is not None and state.restored_cells:
+                n = state.restored_cells
+                node.log(f"restored {n} observed cells from the snapshot of step {restored.step}")
             if log is not None:
                 log.set_time(k, out.status.stamp_s)
                 log.log_planner(out.goal, out.path, out.status)
-            if trace is not None:
-                trace.add(msgs["pose"], msgs["obstacles"], msgs["areas"])
         if out is None:
             continue
         pub_goal.put(out.goal)
         pub_path.put(out.path)
         pub_status.put(out.status)
+        if store is not None and compute_s is not None:  # after publishing: the log already holds step k
+            store.step_done(k, compute_s, lambda: state, node.log)
     if rec is not None:
         rec.flush()
-    if trace is not None:
-        trace.draw(setup, stage, args.figure)
+    if store is not None:
+        store.close()
+    if state.trace is not None:
+        state.trace.draw(setup, stage, args.figure)
     return 0
 
 

@@ -5,6 +5,10 @@ Step k: publish clock_k, pose_k, scan_k; wait for cmd_vel_k (follower) and missi
 answers do not come back within `--resend` seconds is published again (every stage answers a
 repeated step from its cache), so a lost sample never stalls the mission. At the end it writes
 `summary.json` and `trajectory.csv` exactly as `mada mission` does.
+
+With `--state-dir` and `--mission-id` it logs every step's answers (services/checkpoint.py):
+killed and started again with the same options, it rebuilds the world (robot, people, their
+random generator, the metrics) and publishes again the step it was waiting on.
 """
 
 from __future__ import annotations
@@ -15,15 +19,17 @@ import threading
 import time
 import uuid
 from collections.abc import Sequence
+from typing import ClassVar
 
 from common import messages as m
 from common.errors import UserInputError
 from common.mission.setup import resolve_config, setup_from_grid
 from common.mission.sim_side import SimulationSide
 from common.mission.summary import build_summary
+from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import StepJoiner
 from services.runtime import Node
-from services.service_base import map_msg, open_service_recording, service_main
+from services.service_base import add_state_options, map_msg, open_service_recording, service_main
 
 NAME = "simulator"
 PLANNING_SIDE = ("perception", "planner", "follower")
@@ -51,6 +57,30 @@ def configure(p: argparse.ArgumentParser) -> None:
         default=0.5,
         help="real-time mode: the robot stops when no command arrived for this long, s",
     )
+    add_state_options(p)
+
+
+class SimulatorState:
+    """What the simulator holds between steps: the world and the planning times seen so far."""
+
+    RECORD: ClassVar[dict[str, type]] = {"cmd": m.CmdVel, "status": m.MissionStatus}
+
+    def __init__(self, side: SimulationSide) -> None:
+        self.side = side
+        self.planning_ms: dict[int, float] = {}  # per replanned step (a resent path counts once)
+        self.started_unix_s = time.time()  # when the mission's first step was published
+        self.started_step = side.step
+
+    def step(self, cmd: m.CmdVel, status: m.MissionStatus, planning) -> None:
+        for k, ms in planning:
+            self.planning_ms[int(k)] = float(ms)
+        self.side.advance(cmd, status)
+
+    def replay(self, k: int, record: dict) -> None:
+        msgs = unpack_messages(record, self.RECORD)
+        if "started_unix_s" in record:
+            self.started_unix_s = float(record["started_unix_s"])
+        self.step(msgs["cmd"], msgs["status"], record.get("planning", ()))
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
@@ -61,6 +91,11 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     resolved, scenario = resolve_config(mission_config_from_args(args))
     setup = setup_from_grid(resolved, scenario.grid, scenario=scenario)
     mission_id = args.mission_id or uuid.uuid4().hex[:12]
+    store = open_store(args, mission_id, NAME, setup)
+    if store is not None and args.mission_id is None:
+        node.log(f"--state-dir without --mission-id: to resume, restart with --mission-id {mission_id}")
+    state, resumed = resume(store, SimulatorState(SimulationSide(setup)), node.log)
+    side = state.side
     cfg_msg = m.MissionConfigMsg(mission_id=mission_id, config_json=resolved.to_json())
     the_map = map_msg(scenario.grid)
     node.queryable(keys.mission_config, lambda: cfg_msg)
@@ -73,6 +108,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     status_q = node.queue(keys.mission_status, m.MissionStatus, maxlen=256)
     path_q = node.queue(keys.path, m.Path, maxlen=256)
     joiner = StepJoiner({"cmd": cmd_q, "status": status_q})
+    if resumed is not None:
+        resume_joiner(joiner, resumed.last_step)
     newest = None
     if args.realtime:
         newest = (
@@ -82,7 +119,9 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         )
 
     log = None
-    rec = open_service_recording(args, mission_id, NAME)
+    rec = open_service_recording(
+        args, mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None
+    )
     if rec is not None:
         from services.viz.rerun_log import MissionLogger
 
@@ -98,19 +137,21 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     node.log(f"mission {mission_id}: {scenario.name}, {setup.n_people} people, start {resolved.start}")
 
     wall0 = time.perf_counter()
-    side = SimulationSide(setup)
-    planning_ms: list[float] = []
-    if args.realtime:
-        _run_realtime(args, side, newest, (pub_clock, pub_pose, pub_scan), planning_ms, log, stop)
+    wall_before_s = 0.0  # wall time the mission ran in earlier processes
+    if resumed is None:
+        state.started_unix_s = time.time()
     else:
-        _run_lockstep(
-            args, side, (pub_clock, pub_pose, pub_scan), joiner, path_q, planning_ms, log, watch, stop
-        )
+        wall_before_s = max(0.0, time.time() - state.started_unix_s)
+    steps = _Steps(state, store, node.log)
+    if args.realtime:
+        _run_realtime(args, side, newest, (pub_clock, pub_pose, pub_scan), steps, log, stop)
+    else:
+        _run_lockstep(args, side, (pub_clock, pub_pose, pub_scan), joiner, path_q, steps, log, watch, stop)
 
     summary = build_summary(
         side,
-        planning_ms=planning_ms,
-        wall_time_s=time.perf_counter() - wall0,
+        planning_ms=list(state.planning_ms.values()),
+        wall_time_s=wall_before_s + time.perf_counter() - wall0,
         strategy=resolved.strategy,
         mission_id=mission_id,
     )
@@ -128,10 +169,32 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     )
     if rec is not None:
         rec.flush()
+    if store is not None:
+        store.close()
     node.log(
         f"mission {mission_id} ended: {summary['end_reason']}, monitored {summary['monitored_ratio']:.3f}"
     )
     return 0
+
+
+class _Steps:
+    """Applies the answer of step k to the world: logged first with --state-dir (write-ahead)."""
+
+    def __init__(self, state: SimulatorState, store, log) -> None:
+        self.state = state
+        self.store = store
+        self.log = log
+
+    def apply(self, k: int, cmd: m.CmdVel, status: m.MissionStatus, planning: list[tuple[int, float]]):
+        t0 = time.perf_counter()
+        if self.store is not None:
+            record = pack_messages({"cmd": cmd, "status": status}) | {"planning": [list(p) for p in planning]}
+            if k == self.state.started_step:
+                record["started_unix_s"] = self.state.started_unix_s
+            self.store.log_step(k, record)
+        self.state.step(cmd, status, planning)
+        if self.store is not None:
+            self.store.step_done(k, time.perf_counter() - t0, lambda: self.state, self.log)
 
 
 def _log_sensed(log, side: SimulationSide, sensed, robot_radius_m: float) -> None:
@@ -146,7 +209,7 @@ def _log_sensed(log, side: SimulationSide, sensed, robot_radius_m: float) -> Non
     log.log_clearance(side.sim.person_clearance_m())
 
 
-def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, planning_ms, log, watch, stop) -> None:
+def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, steps: _Steps, log, watch, stop) -> None:
     """Step k+1 starts only once the command and the status of step k have arrived."""
     pub_clock, pub_pose, pub_scan = pubs
     radius = side.setup.cfg.robot.radius_m
@@ -177,13 +240,11 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, planning_ms,
         if joined is None:
             side.end_reason = "stopped"
             break
-        for p in path_q.drain():
-            if p.replanned:
-                planning_ms.append(p.planning_ms)
-        side.advance(joined.msgs["cmd"], joined.msgs["status"])
+        planning = [(p.step, p.planning_ms) for p in path_q.drain() if p.replanned]
+        steps.apply(k, joined.msgs["cmd"], joined.msgs["status"], planning)
 
 
-def _run_realtime(args, side: SimulationSide, newest, pubs, planning_ms, log, stop) -> None:
+def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, stop) -> None:
     """The world runs at wall-clock speed on the newest command; no command for a while = stop."""
     pub_clock, pub_pose, pub_scan = pubs
     cmd_rx, status_rx, path_rx = newest
@@ -211,11 +272,12 @@ def _run_realtime(args, side: SimulationSide, newest, pubs, planning_ms, log, st
             detail="",
         )
         path = path_rx.peek()
+        planning = []
         if path is not None and path_rx.received != seen_paths:
             seen_paths = path_rx.received
             if path.replanned:
-                planning_ms.append(path.planning_ms)
-        side.advance(cmd, status)
+                planning.append((path.step, path.planning_ms))
+        steps.apply(sensed.pose.step, cmd, status, planning)
 
 
 def _publish(pub_clock, pub_pose, pub_scan, sensed) -> None:

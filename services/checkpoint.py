@@ -1,0 +1,365 @@
+"""Crash and restart without losing state (``--state-dir``): a write-ahead step log and snapshots.
+
+A lockstep service is a deterministic function of its inputs: its state after step k follows
+from its state after step k-1 and the messages of step k. With ``--state-dir DIR`` each service
+keeps, in ``DIR/<mission_id>/``:
+
+- ``<service>.wal``, the step log: before it processes step k, the service appends everything
+  that enters its state at step k (the input messages, re-encoded with the wire codec, and any
+  restored ObservedSnapshot) as one record ``length, CRC-32, step, msgpack``. A kill in the
+  middle of an append leaves a short or corrupt last record: it is ignored and cut off on load.
+- ``<service>.snap``, a pickled snapshot of the service's whole state after some step j, written
+  to a temporary file and ``os.replace``d (a kill mid-write leaves the previous snapshot). It is
+  taken once the steps since the last one cost ``snapshot_s`` seconds of computation (which
+  bounds the replay on restart) or the log grew past ``snapshot_log_bytes``; the log then starts
+  again empty. What every process rebuilds from the mission configuration (the set-up: offline
+  plan, map, target) is not written but pickled as a reference (a persistent id) and bound to
+  the restarted process's own copy.
+
+On start ``StateStore.load`` gives the snapshot and the steps logged after it; the service
+replays them through the same stage code (nothing published, nothing recorded) and goes on after
+the last one. The replayed state is the killed process's state bit for bit, so the step the
+simulator resends is answered with the same messages and the mission continues as if nothing
+had happened (``tests/test_restart.py`` compares with the uninterrupted in-process run).
+
+Why a log and not a snapshot of every step: a snapshot of the planner on `small` is ~9 MB (its
+strategy keeps grids derived from the plan) and takes 5-25 ms to pickle; a step record is a few
+kB and costs a fraction of a millisecond (figures in docs/reliability.md).
+
+The files survive a process crash (kill -9: written data is in the page cache). They are not
+fsynced: a power cut may lose the last steps.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import math
+import os
+import pickle
+import struct
+import zlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import msgpack
+
+from common import messages as m
+from common.errors import UserInputError
+
+FORMAT = 1
+_MAGIC = b"MADAWAL1"
+_REC = struct.Struct("<IIq")  # payload length, CRC-32 of the payload, step
+_SCALARS = (int, float, str, bytes, bool, type(None))
+
+
+@dataclass(frozen=True)
+class StateConfig:
+    """Where and how often a service keeps its state."""
+
+    state_dir: Path
+    snapshot_s: float = 2.0  # compute seconds of logged steps between snapshots (bounds the replay)
+    snapshot_log_bytes: int = 64 * 2**20  # ... or this much log, bytes
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.snapshot_s) and self.snapshot_s >= 0):
+            raise UserInputError(f"--snapshot-s must be a number >= 0, got {self.snapshot_s!r}")
+        if self.snapshot_log_bytes < 1:
+            raise UserInputError(f"snapshot_log_bytes must be >= 1, got {self.snapshot_log_bytes!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class Resume:
+    """What a restarted service finds: a snapshot (or none) and the steps logged after it."""
+
+    state: Any | None  # the snapshot's state object, None without a snapshot
+    snapshot_step: int  # step of the snapshot, -1 without one
+    records: list[tuple[int, dict]]  # (step, record) logged after the snapshot, in order
+
+    @property
+    def last_step(self) -> int:
+        return self.records[-1][0] if self.records else self.snapshot_step
+
+
+def fingerprint(config_json: str) -> str:
+    """A short digest of the resolved mission configuration (a state dir belongs to one)."""
+    return hashlib.sha256(config_json.encode()).hexdigest()[:16]
+
+
+def static_objects(setup: Any, *, depth: int = 3) -> dict[str, Any]:
+    """Objects of the mission set-up every process rebuilds identically: named, not pickled.
+
+    The set-up and everything reachable from it through attributes (plan, grids, partitions,
+    graph, target, config) down to ``depth``; the plan's arrays never change after it is built.
+    """
+    out: dict[str, Any] = {}
+    seen: set[int] = set()
+
+    def walk(obj: Any, name: str, level: int) -> None:
+        if isinstance(obj, _SCALARS) or id(obj) in seen:
+            return
+        seen.add(id(obj))
+        out[name] = obj
+        if level >= depth:
+            return
+        if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+            children = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+        elif hasattr(obj, "__dict__") and not isinstance(obj, type):
+            children = vars(obj)
+        else:
+            return
+        for key, child in children.items():
+            walk(child, f"{name}.{key}", level + 1)
+
+    walk(setup, "setup", 0)
+    return out
+
+
+class _Pickler(pickle.Pickler):
+    def __init__(self, f, ids: dict[int, str]) -> None:
+        super().__init__(f, protocol=5)
+        self._ids = ids
+
+    def persistent_id(self, obj: Any) -> str | None:
+        return self._ids.get(id(obj))
+
+
+class _Unpickler(pickle.Unpickler):
+    def __init__(self, f, static: Mapping[str, Any]) -> None:
+        super().__init__(f)
+        self._static = static
+
+    def persistent_load(self, pid: str) -> Any:
+        try:
+            return self._static[pid]
+        except KeyError:
+            raise pickle.UnpicklingError(f"unknown set-up object {pid!r}") from None
+
+
+def pack_messages(msgs: Mapping[str, m.Message]) -> dict[str, bytes]:
+    """Messages as wire bytes, for a step record."""
+    return {name: m.encode(msg) for name, msg in msgs.items()}
+
+
+def unpack_messages(raw: Mapping[str, bytes], types: Mapping[str, type]) -> dict[str, Any]:
+    """The messages of a step record (the names of ``types`` that it holds)."""
+    return {name: m.decode(raw[name], t) for name, t in types.items() if name in raw}
+
+
+def resume_joiner(joiner: Any, last_step: int) -> None:
+    """Make a lockstep ``StepJoiner`` continue after ``last_step`` (older steps are duplicates)."""
+    joiner._last_done = int(last_step)  # lockstep.StepJoiner has no public setter for it
+
+
+class StateStore:
+    """The step log and the snapshot of one service of one mission."""
+
+    def __init__(
+        self,
+        cfg: StateConfig,
+        mission_id: str,
+        service: str,
+        *,
+        fingerprint: str,
+        static: Mapping[str, Any],
+    ) -> None:
+        if not mission_id or "/" in mission_id or mission_id in (".", ".."):
+            raise UserInputError(f"mission id {mission_id!r} cannot name a state folder")
+        self.cfg = cfg
+        self.service = service
+        self.mission_id = mission_id
+        self.folder = Path(cfg.state_dir) / mission_id
+        self.wal_path = self.folder / f"{service}.wal"
+        self.snap_path = self.folder / f"{service}.snap"
+        self._header = {"format": FORMAT, "service": service, "mission_id": mission_id,
+                        "fingerprint": fingerprint}
+        self._static = dict(static)
+        self._ids = {id(obj): name for name, obj in self._static.items()}
+        self._fd: int | None = None
+        self._head_len = 0
+        self._since_s = 0.0  # compute time of the steps logged since the last snapshot
+        self._log_bytes = 0
+        self._bytes_mark = 0  # log size at the last failed snapshot
+        self.snapshots = 0  # snapshots written by this process
+
+    # -- start -----------------------------------------------------------------------------
+    def load(self) -> Resume | None:
+        """Open the store; the stored state of this mission, or None on a fresh start."""
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserInputError(f"cannot create the state folder {self.folder}: {_why(exc)}") from None
+        snap = self._load_snapshot()
+        records = self._open_log()
+        if snap is None and not records:
+            return None
+        state, snap_step = snap if snap is not None else (None, -1)
+        return Resume(state, snap_step, [(k, r) for k, r in records if k > snap_step])
+
+    def _check_header(self, header: Any, path: Path) -> None:
+        if not isinstance(header, dict) or header.get("format") != FORMAT:
+            raise UserInputError(f"{path} is not a mada state file of format {FORMAT}")
+        if header != self._header:
+            raise UserInputError(
+                f"{path} belongs to another mission configuration or service ({header.get('service')}, "
+                f"{header.get('fingerprint')}); delete it or use another --mission-id"
+            )
+
+    def _load_snapshot(self) -> tuple[Any, int] | None:
+        if not self.snap_path.exists():
+            return None
+        try:
+            with open(self.snap_path, "rb") as f:
+                blob = _Unpickler(f, self._static).load()
+        except Exception as exc:  # a snapshot of other code or a damaged file: one error line
+            raise UserInputError(
+                f"cannot read the snapshot {self.snap_path} ({type(exc).__name__}: {exc}); "
+                "delete it to start afresh"
+            ) from None
+        if not isinstance(blob, dict):
+            raise UserInputError(f"{self.snap_path} is not a mada snapshot")
+        self._check_header(blob.get("header"), self.snap_path)
+        return blob["state"], int(blob["step"])
+
+    def _open_log(self) -> list[tuple[int, dict]]:
+        head = msgpack.packb(self._header, use_bin_type=True)
+        head_rec = _MAGIC + _REC.pack(len(head), zlib.crc32(head), -1) + head
+        records: list[tuple[int, dict]] = []
+        good = 0
+        if self.wal_path.exists():
+            try:
+                data = self.wal_path.read_bytes()
+            except OSError as exc:
+                raise UserInputError(f"cannot read the step log {self.wal_path}: {_why(exc)}") from None
+            if len(data) >= len(_MAGIC) and data[: len(_MAGIC)] != _MAGIC:
+                raise UserInputError(f"{self.wal_path} is not a mada step log")
+            pos, first = len(_MAGIC), True
+            while pos + _REC.size <= len(data):
+                n, crc, step = _REC.unpack_from(data, pos)
+                payload = data[pos + _REC.size : pos + _REC.size + n]
+                if len(payload) < n or zlib.crc32(payload) != crc:
+                    break  # the append a kill interrupted: cut off below
+                try:
+                    rec = msgpack.unpackb(payload, raw=False)
+                except Exception:
+                    break
+                pos += _REC.size + n
+                if first:
+                    self._check_header(rec, self.wal_path)
+                    first = False
+                else:
+                    records.append((int(step), rec))
+                good = pos
+            if first:  # not even a complete header: start the log again
+                good = 0
+        try:
+            self._fd = os.open(self.wal_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+            os.ftruncate(self._fd, good)
+            if good == 0:
+                _write_all(self._fd, head_rec)
+                good = len(head_rec)
+        except OSError as exc:
+            raise UserInputError(f"cannot write the step log {self.wal_path}: {_why(exc)}") from None
+        self._head_len = len(head_rec)
+        self._log_bytes = good - self._head_len
+        return records
+
+    # -- running -----------------------------------------------------------------------------
+    def log_step(self, step: int, record: Mapping[str, Any]) -> None:
+        """Append the record of ``step`` (write-ahead: before the step changes the state)."""
+        if self._fd is None:
+            raise RuntimeError("StateStore.load must be called before logging")
+        payload = msgpack.packb(dict(record), use_bin_type=True)
+        try:
+            _write_all(self._fd, _REC.pack(len(payload), zlib.crc32(payload), int(step)) + payload)
+        except OSError as exc:  # e.g. the disk is full: a restart could not resume, so stop here
+            raise UserInputError(f"cannot append to the step log {self.wal_path}: {_why(exc)}") from None
+        self._log_bytes += _REC.size + len(payload)
+
+    def step_done(
+        self, step: int, compute_s: float, state: Callable[[], Any], log: Callable[[str], None] | None = None
+    ) -> bool:
+        """Count a processed step; snapshot ``state()`` when one is due. True if it wrote one.
+
+        A snapshot that cannot be written (e.g. a full disk) is reported through ``log`` and tried
+        again later: the log alone still restores the state.
+        """
+        self._since_s += max(0.0, compute_s)
+        grown = self._log_bytes - self._bytes_mark
+        if self._since_s < self.cfg.snapshot_s and grown < self.cfg.snapshot_log_bytes:
+            return False
+        try:
+            self.snapshot(step, state())
+        except OSError as exc:
+            self._since_s, self._bytes_mark = 0.0, self._log_bytes  # try again after another budget
+            if log is not None:
+                log(f"cannot write the snapshot {self.snap_path}: {_why(exc)} (the step log still "
+                    "holds the state)")
+            return False
+        return True
+
+    def snapshot(self, step: int, state: Any) -> None:
+        """Write the state after ``step`` atomically, then empty the log."""
+        tmp = self.snap_path.with_name(f"{self.snap_path.name}.tmp")
+        with open(tmp, "wb") as f:
+            _Pickler(f, self._ids).dump({"header": self._header, "step": int(step), "state": state})
+        os.replace(tmp, self.snap_path)  # a kill before this line leaves the previous snapshot
+        if self._fd is not None:
+            os.ftruncate(self._fd, self._head_len)  # records <= step are skipped on load anyway
+        self._since_s = 0.0
+        self._log_bytes = self._bytes_mark = 0
+        self.snapshots += 1
+
+    def close(self) -> None:
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = None
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+def open_store(args: Any, mission_id: str, service: str, setup: Any) -> StateStore | None:
+    """The state store of a service from its options (None without ``--state-dir``)."""
+    if getattr(args, "state_dir", None) is None:
+        return None
+    cfg = StateConfig(Path(args.state_dir), snapshot_s=float(args.snapshot_s))
+    return StateStore(
+        cfg, mission_id, service, fingerprint=fingerprint(setup.cfg.to_json()), static=static_objects(setup)
+    )
+
+
+def resume(store: StateStore | None, fresh: Any, log: Callable[[str], None]) -> tuple[Any, Resume | None]:
+    """The service state to run with: ``fresh``, or the stored one with the logged steps replayed.
+
+    ``fresh`` (and the snapshot's state) must have ``replay(step, record)``, which applies a
+    logged step exactly as the running service did.
+    """
+    if store is None:
+        return fresh, None
+    import time
+
+    found = store.load()
+    if found is None:
+        return fresh, None
+    t0 = time.perf_counter()
+    state = found.state if found.state is not None else fresh
+    for k, record in found.records:
+        state.replay(k, record)
+    log(
+        f"resumed from step {found.last_step} (snapshot of step {found.snapshot_step}, "
+        f"{len(found.records)} logged steps replayed in {time.perf_counter() - t0:.2f} s)"
+    )
+    return state, found
