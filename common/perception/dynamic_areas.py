@@ -253,6 +253,18 @@ def projected_obstacles(
 ) -> ObstacleSet:
     """x_do for eq. (6): the alive tracks' positions, plus predictions when projection_s > 0."""
     cfg = cfg or DynamicAreaConfig()
+    if cfg.projection_s <= 0:  # no predictions (the default): one row per alive track, as below
+        alive = [t for t in tracks if t.alive]
+        if not alive:
+            return ObstacleSet.empty()
+        k = len(alive)
+        return ObstacleSet(
+            np.array([t.position_xy for t in alive], dtype=np.float64).reshape(k, 2),
+            np.array([t.radius_m for t in alive], dtype=np.float64),
+            np.array([t.track_id for t in alive], dtype=np.int64),
+            np.zeros(k, dtype=bool),
+            np.array([bool(t.visible) for t in alive], dtype=bool),
+        )
     pts, rad, ids, pred, vis = [], [], [], [], []
     for t in tracks:
         if not t.alive:
@@ -289,6 +301,27 @@ class _Raster:
     area_cells: int
     cells_rc: np.ndarray  # buffered by the margin
     used: int = field(default=0)
+    disc_memo: tuple | None = None  # (disc centres and radii as bytes, their n_do on this raster)
+
+
+def _intersecting_pairs(polys: list[BaseGeometry]) -> np.ndarray:
+    """int [2, M]: the pairs i < j of polygons that intersect (touching counts), in no set order.
+
+    Bounding boxes first (boxes that do not meet hold polygons that do not), then GEOS's exact
+    ``intersects`` on the candidate pairs: the pairs an STRtree query with that predicate gives,
+    without building a tree every cycle. `_components` does not depend on the pairs' order.
+    """
+    n = len(polys)
+    b = shapely.bounds(polys)
+    i, j = np.triu_indices(n, 1)
+    near = (b[i, 0] <= b[j, 2]) & (b[j, 0] <= b[i, 2]) & (b[i, 1] <= b[j, 3]) & (b[j, 1] <= b[i, 3])
+    i, j = i[near], j[near]
+    if i.size:
+        geoms = np.empty(n, dtype=object)
+        geoms[:] = polys
+        hit = shapely.intersects(geoms[i], geoms[j])
+        i, j = i[hit], j[hit]
+    return np.stack([i, j]).astype(np.int64)
 
 
 def _components(n: int, pairs: np.ndarray) -> list[list[int]]:
@@ -414,8 +447,7 @@ class DynamicAreaBuilder:
 
         # 3: merge intersecting areas into the hull of their members until none intersect.
         while len(polys) > 1:
-            pairs = shapely.STRtree(polys).query(polys, predicate="intersects")
-            pairs = pairs[:, pairs[0] < pairs[1]]
+            pairs = _intersecting_pairs(polys)
             if pairs.shape[1] == 0:
                 break
             new_polys, new_members = [], []
@@ -445,7 +477,12 @@ class DynamicAreaBuilder:
             if obst_ids:
                 d_xy = np.vstack([discs[i][0] for i in obst_ids])
                 d_r = np.concatenate([np.full(discs[i][0].shape[0], discs[i][1]) for i in obst_ids])
-                n_do = _disc_count(grid, ras.rows, ras.cols, ras.mask, d_xy, d_r)
+                key = (d_xy.tobytes(), d_r.tobytes())  # the count is a function of the raster and the discs
+                if ras.disc_memo is not None and ras.disc_memo[0] == key:
+                    n_do = ras.disc_memo[1]
+                else:
+                    n_do = _disc_count(grid, ras.rows, ras.cols, ras.mask, d_xy, d_r)
+                    ras.disc_memo = (key, n_do)
             else:
                 n_do = 0
             area_cells = max(ras.area_cells, 1)

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 import skfmm
+from scipy import ndimage
 
 from common.errors import GoalUnreachable, PlanningError, StartOccupied
 
@@ -366,6 +367,55 @@ class PathPlan:
         return np.ma.MaskedArray(data, mask=mask)
 
 
+def _exhausted(T: np.ma.MaskedArray, passable: np.ndarray) -> bool:
+    """Whether a banded FMM run froze every cell it could reach (its heap ran empty before the band).
+
+    The marcher pushes the unmasked 4-neighbours of every frozen cell; it stopped at the band only if
+    one of them was left unfrozen. When none is (no passable masked cell next to an unmasked one), the
+    run made the same pops as a run without band: the same T, bit for bit.
+    """
+    frozen = ~np.ma.getmaskarray(T)
+    if frozen.all():
+        return True
+    near = np.zeros_like(frozen)
+    near[1:, :] |= frozen[:-1, :]
+    near[:-1, :] |= frozen[1:, :]
+    near[:, 1:] |= frozen[:, :-1]
+    near[:, :-1] |= frozen[:, 1:]
+    return not bool(np.any(near & passable & ~frozen))
+
+
+def _start_cut_off(
+    F: np.ndarray, goal_w: np.ndarray, start: np.ndarray, *, grid: Any, or_: int, oc: int
+) -> bool:
+    """True when the descent in the window ``F`` (map offset or_, oc) cannot start: no cell of the goal's
+    4-connected component of F > 0 is the start cell or lies within START_SEARCH_M of the start.
+
+    Every cell an FMM run (or a reused front) in the window reaches is in that component, so
+    `_descend` would then raise (GoalUnreachable or StartOccupied) however the run is banded.
+    """
+    lab, _ = ndimage.label(F > 0)
+    gid = lab[int(goal_w[0]), int(goal_w[1])]
+    if gid == 0:
+        return False
+    hw, ww = F.shape
+    g = grid.grid_from_world(start[None])[0]
+    r, c = math.floor(g[1]), math.floor(g[0])
+    if 0 <= r - or_ < hw and 0 <= c - oc < ww and lab[r - or_, c - oc] == gid:
+        return False
+    r0, r1, c0, c1 = _search_box(grid, r, c)
+    r0, r1 = max(r0 - or_, 0), min(r1 - or_, hw)
+    c0, c1 = max(c0 - oc, 0), min(c1 - oc, ww)
+    if r0 >= r1 or c0 >= c1:
+        return True
+    rr, cc = np.nonzero(lab[r0:r1, c0:c1] == gid)
+    if rr.size == 0:
+        return True
+    cells = np.stack([rr + (r0 + or_), cc + (c0 + oc)], axis=1)
+    d = np.hypot(*(grid.points_from_cells(cells) - start).T)
+    return not float(d.min()) <= START_SEARCH_M
+
+
 def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any, or_: int, oc: int,
                  narrow: float, order: int, speed: np.ndarray, band: bool, t_hint: float | None = None):
     """(points, T on its box, box offset in the window) for the plan window ``F`` (map offset or_, oc).
@@ -426,10 +476,16 @@ def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any
             err = None
         except PlanningError as exc:
             pts, err = None, exc
-        if t <= 0 or _band_ok(reads, passable, valid, r0, c0, or_, oc):
+        if t <= 0 or _band_ok(reads, passable, valid, r0, c0, or_, oc) or (
+            box == whole and _exhausted(T, passable)
+        ):  # an exhausted front on the whole window is the run without band, bit for bit
             if err is not None:
-                raise err
+                try:
+                    raise err
+                finally:
+                    err = None  # no reference cycle frame -> err -> traceback -> frame (see `_from_front`)
             return pts, T, (r0, c0)
+        err = None
         t = 0.0 if box == whole else _GROWTH * t  # the band left out cells the descent needs: widen
 
 
@@ -449,36 +505,57 @@ _LAST_FRONT: list[_Front] = []  # at most one entry (the front of the latest pla
 _NBHD = 2  # a cell's FMM value depends on cells up to 2 away along the axes (2nd-order stencil)
 
 
+def _values_in(
+    F: np.ndarray, win: tuple[int, int, int, int], region: tuple[int, int, int, int]
+) -> np.ndarray:
+    """The window speed ``F`` (map rows win[0]:win[1], cols win[2]:win[3]) on ``region`` (map rows and
+    columns, may pass the map's edge), 0 outside the window."""
+    n0, n1, m0, m1 = win
+    q0, q1, p0, p1 = region
+    out = np.zeros((q1 - q0, p1 - p0))
+    r0, r1, c0, c1 = max(n0, q0), min(n1, q1), max(m0, p0), min(m1, p1)
+    if r0 < r1 and c0 < c1:
+        out[r0 - q0:r1 - q0, c0 - p0:c1 - p0] = F[r0 - n0:r1 - n0, c0 - m0:c1 - m0]
+    return out
+
+
+_FEW_CHANGES = 2048  # up to this many changed cells, their neighbourhoods are gathered one by one
+
+
 def _reuse_bound(front: _Front, win: tuple[int, int, int, int], F: np.ndarray) -> float:
     """The travel time below which the cached front is exact for the speed ``F`` on the window ``win``.
 
     Outside its window the speed counts as 0. Let tau be the smallest cached T within 2 cells of a cell
     whose speed changed: every cell with T < tau then has the cached value, since the FMM computes it
     from cells of smaller T only (a changed cell cannot get T < tau: its neighbours have T >= tau).
+    Only the changes within 2 cells of T's box can matter, so only that region is compared; the
+    minimum is taken over the changed cells' (2k+1)^2 neighbourhoods, gathered when the changes are
+    few and as a separable dilation of the change mask when they are many (the same minimum).
     """
-    a0, a1, b0, b1 = front.win
-    n0, n1, m0, m1 = win
-    r0, r1, c0, c1 = min(a0, n0), max(a1, n1), min(b0, m0), max(b1, m1)
-    old = np.zeros((r1 - r0, c1 - c0))
-    new = np.zeros_like(old)
-    old[a0 - r0:a1 - r0, b0 - c0:b1 - c0] = front.F
-    new[n0 - r0:n1 - r0, m0 - c0:m1 - c0] = F
-    cr, cc = np.nonzero(old != new)
-    if cr.size == 0:
-        return math.inf
-    cr = cr + (r0 - front.box_rc[0])  # to T's box
-    cc = cc + (c0 - front.box_rc[1])
-    hb, wb = front.Td.shape
     k = _NBHD
-    near = (cr >= -k) & (cr < hb + k) & (cc >= -k) & (cc < wb + k)  # changes far off the box: no effect
-    cr, cc = cr[near], cc[near]
+    br, bc = front.box_rc
+    hb, wb = front.Td.shape
+    region = (br - k, br + hb + k, bc - k, bc + wb + k)  # T's box grown by k, map cells
+    changed = _values_in(front.F, front.win, region) != _values_in(F, win, region)
+    cr, cc = np.nonzero(changed)
     if cr.size == 0:
         return math.inf
-    pad = np.pad(front.Td, 2 * k, constant_values=np.inf).ravel()  # box row r is pad row r + 2k
-    wp = wb + 4 * k
-    off = np.arange(k, 3 * k + 1)  # rows r - k .. r + k
-    flat = (cr[:, None] * wp + cc[:, None]) + (off[:, None] * wp + off[None, :]).ravel()[None, :]
-    return float(pad[flat].min())
+    Td = front.Td
+    if cr.size <= _FEW_CHANGES:
+        off = np.arange(-k, k + 1)
+        rr = (cr[:, None, None] - k + off[None, :, None]).repeat(2 * k + 1, axis=2).ravel()
+        cc2 = (cc[:, None, None] - k + off[None, None, :]).repeat(2 * k + 1, axis=1).ravel()
+        ok = (rr >= 0) & (rr < hb) & (cc2 >= 0) & (cc2 < wb)
+        return float(Td[rr[ok], cc2[ok]].min()) if ok.any() else math.inf
+    # dilation by the (2k+1) x (2k+1) square, rows then columns, cropped to T's box
+    rows = changed[0:hb].copy()
+    for d in range(1, 2 * k + 1):
+        rows |= changed[d:d + hb]
+    near = rows[:, 0:wb].copy()
+    for d in range(1, 2 * k + 1):
+        near |= rows[:, d:d + wb]
+    vals = Td[near]
+    return float(vals.min()) if vals.size else math.inf
 
 
 def _from_front(front: _Front, win: tuple[int, int, int, int], F: np.ndarray, start: np.ndarray, *, grid: Any,
@@ -502,10 +579,16 @@ def _from_front(front: _Front, win: tuple[int, int, int, int], F: np.ndarray, st
         err = None
     except PlanningError as exc:
         pts, err = None, exc
+    # A caught exception kept in a local makes a cycle (this frame -> err -> its traceback -> this frame)
+    # that holds every array of the frame until the cyclic GC runs: tens of MB per miss on `large`.
     if not _band_ok(reads, F > 0, valid, br - n0, bc - m0, n0, m0):
+        err = None
         return None
     if err is not None:
-        raise err
+        try:
+            raise err
+        finally:
+            err = None
     return pts, np.ma.MaskedArray(front.Td, mask=~valid), (br - n0, bc - m0), valid, tau
 
 
@@ -529,7 +612,10 @@ def plan_path(
     ``band`` (default; ignored when ``narrow`` > 0) stops the front soon after it passes the robot
     (see `_window_plan`) and reuses the previous call's front when the goal is the same and the speed
     changed only where it cannot alter what the descent reads (`_reuse_bound`): the same path and
-    cost as without, T masked beyond the band.
+    cost as without, T masked beyond the band. Two shortcuts give the same result as the long way:
+    a window whose goal component does not come within reach of the start (`_start_cut_off`) is
+    grown without running the FMM on it, and a banded front on the whole window that ran out of
+    cells (`_exhausted`) is not run again without band.
     """
     goal = np.asarray(goal_xy, dtype=np.float64).reshape(2)
     start = np.asarray(start_xy, dtype=np.float64).reshape(2)
@@ -562,6 +648,11 @@ def plan_path(
             if reused is not None:
                 pts, T, (br, bc), valid, _tau = reused
                 _LAST_FRONT[:] = [_Front(key, win, sub, front.box_rc, front.Td, valid)]
+            elif (not covers_map and margin is not None and 0 <= goal_rc[0] < h and 0 <= goal_rc[1] < w
+                  and speed[goal_rc[0], goal_rc[1]] > 0
+                  and _start_cut_off(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0)):
+                margin *= 2.0  # the run below would fail (as the PlanningError below): skip it
+                continue
             else:
                 hint = None
                 if front is not None and front.key == key:

@@ -241,6 +241,13 @@ class HighLevelPlanner:
         self._xp_goal_flat = self._near_flat[xp_flat] if self._n else np.zeros(0, np.int64)
         self._tried = np.zeros(h * w, dtype=bool)  # goal cells already visited (Alg. 2 "not tried")
         self._goal: _Goal | None = None
+        self._comp_cache: list | None = None  # [passable, labels, label of the last src, its 2 masks]
+
+    def __getstate__(self) -> dict:
+        """Pickled without the component cache (a pure cache, rebuilt on the next call)."""
+        state = self.__dict__.copy()
+        state["_comp_cache"] = None
+        return state
 
     def _cells_xy(self, flat: np.ndarray) -> np.ndarray:
         rc = np.stack(np.divmod(np.asarray(flat, dtype=np.int64), self._shape[1]), axis=1)
@@ -293,10 +300,9 @@ class HighLevelPlanner:
         passable = speed > 0
         src = self._source_cell(np.asarray(robot_xy, dtype=np.float64).reshape(2), passable)
         if src is None:
-            comp_ok = np.zeros(h * w, dtype=bool)
+            comp_ok = comp_near = np.zeros(h * w, dtype=bool)
         else:
-            comp, _ = ndimage.label(passable)
-            comp_ok = (comp == comp[src]).ravel()
+            comp_ok, comp_near = self._component(passable, src)
 
         # current goal: stickiness, arrival and the eq. (5) wait
         g = self._goal
@@ -315,7 +321,7 @@ class HighLevelPlanner:
                     g = None
                 else:
                     self._goal = g
-                    return self._decision(g, "waiting", rem_flat, comp_ok, discard)
+                    return self._decision(g, "waiting", rem_flat, comp_near, discard)
             elif math.hypot(robot_xy[0] - g.xy[0], robot_xy[1] - g.xy[1]) <= self._cfg.goal_tolerance_m:
                 self._tried[g.flat] = True
                 if self._cfg.static_los_discard:
@@ -339,18 +345,18 @@ class HighLevelPlanner:
                     g.t_wait_s = self._cfg.wait_scale * float(self._d_max[g.partition]) / self._cfg.v_max_mps
                     g.wait_cells = vis
                     self._goal = g
-                    return self._decision(g, "waiting", rem_flat, comp_ok, discard)
+                    return self._decision(g, "waiting", rem_flat, comp_near, discard)
                 g = None  # nothing left here that waiting can reveal: re-select (goal now tried)
             else:
                 self._goal = g
-                return self._decision(g, "kept", rem_flat, comp_ok, discard)
+                return self._decision(g, "kept", rem_flat, comp_near, discard)
         self._goal = None
         rem_flat &= ~discard
 
         if not rem_flat.any():
             return self._empty("complete", 0, discard)
         idx = np.flatnonzero(rem_flat)
-        reach = comp_ok[self._near_flat[idx]]
+        reach = comp_near[idx]
         blocked_cells = int(idx.size - np.count_nonzero(reach))
         if src is None or not reach.any():
             return self._empty("none_reachable", blocked_cells, discard)
@@ -370,15 +376,35 @@ class HighLevelPlanner:
             )
             if goal is not None:
                 self._goal = goal
-                return self._decision(goal, "new", rem_flat, comp_ok, discard)
+                return self._decision(goal, "new", rem_flat, comp_near, discard)
         if not rem_flat.any():
             return self._empty("complete", 0, discard)
         idx = np.flatnonzero(rem_flat)
         return self._empty(
-            "none_reachable", int(idx.size - np.count_nonzero(comp_ok[self._near_flat[idx]])), discard
+            "none_reachable", int(idx.size - np.count_nonzero(comp_near[idx])), discard
         )
 
     # -- Sec. 7.1.1 ------------------------------------------------------------------------
+    def _component(self, passable: np.ndarray, src: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """bool [H*W] (read-only) x 2: the 4-connected component of ``passable`` holding ``src``, and
+        for every cell whether its nearest C-space cell (``nearest_cspace_rc``) is in it.
+
+        The labelling is kept with the ``passable`` it was made for and reused while the passable set
+        is the same (no dynamic obstacle moved): the same component, without a full-map label.
+        """
+        c = getattr(self, "_comp_cache", None)  # absent in planners pickled before it existed
+        if c is None or not np.array_equal(c[0], passable):
+            comp, _ = ndimage.label(passable)
+            c = self._comp_cache = [passable.copy(), comp, -1, None]
+        lab = int(c[1][src])
+        if c[2] != lab:
+            ok = (c[1] == lab).ravel()
+            near_ok = ok[self._near_flat]
+            ok.setflags(write=False)
+            near_ok.setflags(write=False)
+            c[2], c[3] = lab, (ok, near_ok)
+        return c[3]
+
     def _source_cell(self, robot_xy: np.ndarray, passable: np.ndarray) -> tuple[int, int] | None:
         return source_cell(self._plan.grid, robot_xy, passable)
 
@@ -532,9 +558,9 @@ class HighLevelPlanner:
         return (rr + box[0].start) * self._shape[1] + (cc + box[1].start)
 
     # -- results -----------------------------------------------------------------------------
-    def _decision(self, g: _Goal, reason: str, rem_flat, comp_ok, discard) -> GoalDecision:
-        idx = np.flatnonzero(rem_flat & ~discard if discard.any() else rem_flat)
-        blocked = int(idx.size - np.count_nonzero(comp_ok[self._near_flat[idx]]))
+    def _decision(self, g: _Goal, reason: str, rem_flat, comp_near, discard) -> GoalDecision:
+        live = rem_flat & ~discard if discard.any() else rem_flat
+        blocked = int(np.count_nonzero(live) - np.count_nonzero(live & comp_near))
         return GoalDecision(
             goal_xy=g.xy,
             goal_rc=g.rc,

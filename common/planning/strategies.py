@@ -74,14 +74,28 @@ class MadaStrategy:
             plan, HighLevelConfig(visibility_range_m=cfg.visibility_range_m, v_max_mps=robot.v_max_mps)
         )
 
+    def __getstate__(self) -> dict:
+        """Pickled without the last velocity map (a pure cache, see `velocity_map`)."""
+        state = self.__dict__.copy()
+        state.pop("_vm_memo", None)
+        return state
+
     def velocity_map(self, view: WorldView) -> np.ndarray:
-        return velocity_map(
+        # eq. (6) is a function of the areas and the obstacles only: while they are the same (nobody
+        # in sight moved), the last map is returned again (as a fresh copy)
+        key = _velocity_inputs_key(view)
+        memo = getattr(self, "_vm_memo", None)  # absent in strategies pickled before it existed
+        if memo is not None and memo[0] == key:
+            return memo[1].copy()
+        speed = velocity_map(
             self._plan,
             areas=view.areas,
             obstacles_xy=view.obstacles_xy,
             obstacle_radii_m=view.obstacle_radii_m,
             cfg=self._vm_cfg,
         )
+        self._vm_memo = (key, speed.copy())
+        return speed
 
     def goal(self, view: WorldView, speed: np.ndarray, *, force: bool) -> GoalDecision:
         return self._high.plan_goal(
@@ -93,6 +107,19 @@ class MadaStrategy:
             occluders_xy=view.obstacles_xy,
             occluder_radii_m=view.obstacle_radii_m,
         )
+
+
+def _array_key(a) -> tuple:
+    a = np.asarray(a)
+    return (a.dtype.str, a.shape, a.tobytes())
+
+
+def _velocity_inputs_key(view: WorldView) -> tuple:
+    """Everything of ``view`` that `velocity_map` reads, exactly (bytes, dtypes and shapes)."""
+    areas = tuple(
+        (_array_key(a.cells_rc), int(a.n_obstacles), bool(a.dense)) for a in view.areas
+    )
+    return (_array_key(view.obstacles_xy), _array_key(view.obstacle_radii_m), areas)
 
 
 StrategyFactory = Callable[..., Strategy]

@@ -71,6 +71,8 @@ def static_speed(plan: Any) -> np.ndarray:
 
 
 _FREE_CACHE: OrderedDict[tuple[int, int], tuple[Any, np.ndarray]] = OrderedDict()
+_FREE_CACHE_SIZE = 3  # maps kept (the latest values of n_max): each is a float64 map, 6 MB on
+# `large`; more entries only hold memory (n_max changes rarely, a miss costs one full-map np.where)
 
 
 def _free_speed(plan: Any, n_max: int) -> np.ndarray:
@@ -85,7 +87,7 @@ def _free_speed(plan: Any, n_max: int) -> np.ndarray:
     speed = np.where(cspace, np.asarray(plan.d_so_m, dtype=np.float64) + (n_max + 1.0), 0.0)
     speed.setflags(write=False)
     _FREE_CACHE[key] = (plan, speed)
-    while len(_FREE_CACHE) > 2 * _STATIC_CACHE_SIZE:
+    while len(_FREE_CACHE) > _FREE_CACHE_SIZE:
         _FREE_CACHE.popitem(last=False)
     return speed
 

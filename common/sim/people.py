@@ -99,6 +99,7 @@ class Crowd:
                 raise ScenarioError(f"people region {i} must be a valid, non-empty shapely Polygon")
         for poly in regions:
             shapely.prepare(poly)
+        self._rect_bounds = _axis_rect_bounds(regions)
         self.field = field
         self.cfg = cfg
         self.regions = regions
@@ -166,12 +167,22 @@ class Crowd:
         its manoeuvre may not escape."""
         out = np.zeros(idx.size, dtype=bool)
         reg = self.region_of[idx]
+        bounds = getattr(self, "_rect_bounds", None)
+        if bounds is not None:  # every region is an axis-aligned rectangle: one vectorised test
+            b = bounds[reg]
+            x, y = nxt[:, 0], nxt[:, 1]
+            inside = (b[:, 0] < x) & (x < b[:, 2]) & (b[:, 1] < y) & (y < b[:, 3])
+            leaving = ~inside & ~self.escape_ok[idx]
+            if not leaving.any():
+                return out
         for r, poly in enumerate(self.regions):
-            sel = np.flatnonzero((reg == r) & ~self.escape_ok[idx])
-            if sel.size == 0:
-                continue
-            outside = ~shapely.contains_xy(poly, nxt[sel, 0], nxt[sel, 1])
-            sel = sel[outside]
+            if bounds is not None:
+                sel = np.flatnonzero(leaving & (reg == r))
+            else:
+                sel = np.flatnonzero((reg == r) & ~self.escape_ok[idx])
+                if sel.size == 0:
+                    continue
+                sel = sel[~shapely.contains_xy(poly, nxt[sel, 0], nxt[sel, 1])]
             if sel.size == 0:
                 continue
             now = self.pose[idx[sel]]
@@ -212,6 +223,32 @@ class Crowd:
             sel = np.flatnonzero(self.region_of == r)
             out[sel] = shapely.contains_xy(poly, self.pose[sel, 0], self.pose[sel, 1])
         return out
+
+
+def _axis_rect_bounds(regions: Sequence[Polygon]) -> np.ndarray | None:
+    """float [R, 4] (x_min, y_min, x_max, y_max) when every region is an axis-aligned rectangle, else None.
+
+    For such a region, a point is in its interior (``shapely.contains_xy``: the boundary is outside)
+    exactly when x_min < x < x_max and y_min < y < y_max: GEOS's orientation tests are exact, and
+    with axis-parallel edges they reduce to these comparisons of the coordinates.
+    """
+    if not regions:
+        return None
+    out = []
+    for poly in regions:
+        if len(poly.interiors) or not poly.is_valid:
+            return None
+        ring = np.asarray(poly.exterior.coords, dtype=np.float64)[:-1]
+        x0, y0 = ring.min(axis=0)
+        x1, y1 = ring.max(axis=0)
+        corner_x = (ring[:, 0] == x0) | (ring[:, 0] == x1)
+        corner_y = (ring[:, 1] == y0) | (ring[:, 1] == y1)
+        if ring.shape[0] != 4 or not (corner_x.all() and corner_y.all()) or not (x0 < x1 and y0 < y1):
+            return None
+        if len({(float(x), float(y)) for x, y in ring}) != 4:  # the four corners (valid: in ring order)
+            return None
+        out.append((x0, y0, x1, y1))
+    return np.array(out, dtype=np.float64)
 
 
 def _candidate_cells(field: BlockedField, region: Polygon | None) -> np.ndarray:

@@ -1,0 +1,172 @@
+"""Speed-ups must not change behaviour (issue 4): pinned missions and the exactness of the shortcuts.
+
+- Pinned missions: the summaries and a SHA-256 of the trajectory of three short in-process missions,
+  computed with the code *before* the issue-4 speed-ups (commit 3f3f551). Any later change that moves
+  the robot by one bit fails here. The trajectory is float64 (t, x, y, yaw), so the pins hold for the
+  versions in constraints.txt on this project's machine kind (x86-64 with AVX-512): another numpy
+  build or CPU may round a transcendental function differently.
+- The shortcuts taken by `common.planning.fmm_path` and `common.planning.high_level` give exactly
+  what the long way gives, on random inputs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from common.errors import PlanningError
+from common.grid import GridMap
+from common.mission.config import MissionConfig
+from common.mission.runner import run_mission
+from common.planning import fmm_path
+from common.planning.fmm_path import _exhausted, _Front, _reuse_bound, _start_cut_off, plan_path, travel_time
+
+# name -> (mission, pinned summary fields, SHA-256 of trajectory.tobytes()), from the original code
+PINNED = {
+    "small_seed0_60s": (
+        dict(map="small", obstacles=25, seed=0, max_time_s=60.0),
+        dict(monitored_ratio=0.254206, path_length_m=16.0174, steps=600, end_reason="timeout"),
+        "e45ded2ee247b4970ccd27ea50a41c2c8aa13a58048854302d65f6332abbe523",
+    ),
+    "small_seed1_60s": (
+        dict(map="small", obstacles=25, seed=1, max_time_s=60.0),
+        dict(monitored_ratio=0.267369, path_length_m=16.7898, steps=600, end_reason="timeout"),
+        "5ee64474cd81ce9e07cd8afdbdc33c454a8183ee8552ae405ed1659aebcbcdb4",
+    ),
+    "large_seed1_40s": (
+        dict(map="large", seed=1, max_time_s=40.0),
+        dict(monitored_ratio=0.196228, path_length_m=14.2177, steps=400, end_reason="timeout"),
+        "4f7b873e78a53fc07b47cd25d4cc57ab1991ba634c84d34b192e7c75a190a47b",
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_pinned_mission_is_bit_identical(name):
+    kw, fields, digest = PINNED[name]
+    result = run_mission(MissionConfig(**kw))
+    got = {k: result.summary[k] for k in fields}
+    assert got == fields
+    assert result.trajectory.shape == (fields["steps"] + 1, 4)
+    assert hashlib.sha256(result.trajectory.tobytes()).hexdigest() == digest
+
+
+# -- _reuse_bound: the minimum of T within 2 cells of a changed speed -------------------------------
+def _reuse_bound_brute(front: _Front, win, F) -> float:
+    """The definition, cell by cell: speeds outside their window are 0."""
+    h = max(front.win[1], win[1], front.box_rc[0] + front.Td.shape[0]) + 3
+    w = max(front.win[3], win[3], front.box_rc[1] + front.Td.shape[1]) + 3
+    old, new = np.zeros((h, w)), np.zeros((h, w))
+    old[front.win[0]:front.win[1], front.win[2]:front.win[3]] = front.F
+    new[win[0]:win[1], win[2]:win[3]] = F
+    T = np.full((h, w), np.inf)
+    br, bc = front.box_rc
+    T[br:br + front.Td.shape[0], bc:bc + front.Td.shape[1]] = front.Td
+    best = math.inf
+    for r, c in zip(*np.nonzero(old != new), strict=True):
+        best = min(best, float(T[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3].min()))
+    return best
+
+
+@pytest.mark.parametrize("n_changes", [0, 1, 7, 300, 5000])
+def test_reuse_bound_is_the_brute_force_minimum(n_changes):
+    rng = np.random.default_rng(n_changes)
+    for _ in range(25):
+        a0, b0 = (int(v) for v in rng.integers(0, 15, 2))
+        a1, b1 = a0 + int(rng.integers(20, 60)), b0 + int(rng.integers(20, 60))
+        n0, m0 = (int(v) for v in rng.integers(0, 15, 2))
+        n1, m1 = n0 + int(rng.integers(20, 60)), m0 + int(rng.integers(20, 60))
+        base = rng.uniform(1.0, 2.0, (80, 80))
+        f_old, f_new = base[a0:a1, b0:b1].copy(), base[n0:n1, m0:m1].copy()
+        if n_changes:
+            f_new.ravel()[rng.integers(0, f_new.size, n_changes)] += 1.0
+        hb, wb = int(rng.integers(1, a1 - a0 + 1)), int(rng.integers(1, b1 - b0 + 1))
+        br, bc = a0 + int(rng.integers(0, a1 - a0 - hb + 1)), b0 + int(rng.integers(0, b1 - b0 - wb + 1))
+        td = rng.uniform(0.0, 5.0, (hb, wb))
+        td[rng.random(td.shape) < 0.3] = np.inf
+        front = _Front((0,), (a0, a1, b0, b1), f_old, (br, bc), td, np.isfinite(td))
+        win = (n0, n1, m0, m1)
+        assert _reuse_bound(front, win, f_new) == _reuse_bound_brute(front, win, f_new)
+
+
+# -- _exhausted: a banded front that ran out of cells is the front without band ---------------------
+def test_exhausted_band_run_equals_the_run_without_band():
+    rng = np.random.default_rng(3)
+    seen = {True: 0, False: 0}
+    for _ in range(40):
+        F = rng.uniform(0.5, 3.0, (60, 70))
+        F[rng.random(F.shape) < 0.2] = 0.0
+        r = int(rng.integers(4, 12))  # a closed room around the source: a band can exhaust it
+        F[30 - r:31 + r, 35 - r] = F[30 - r:31 + r, 35 + r] = 0.0
+        F[30 - r, 35 - r:36 + r] = F[30 + r, 35 - r:36 + r] = 0.0
+        F[30, 35] = 1.0
+        narrow = float(rng.uniform(0.02, 0.4))
+        banded = travel_time(F, (30, 35), resolution_m=0.05, narrow=narrow)
+        full = travel_time(F, (30, 35), resolution_m=0.05)
+        done = _exhausted(banded, F > 0)
+        seen[done] += 1
+        if done:
+            assert np.array_equal(np.ma.getmaskarray(banded), np.ma.getmaskarray(full))
+            assert np.ma.getdata(banded).tobytes() == np.ma.getdata(full).tobytes()
+        else:
+            assert np.ma.getmaskarray(banded).sum() > np.ma.getmaskarray(full).sum()
+    assert seen[True] and seen[False]  # both cases were exercised
+
+
+# -- _start_cut_off: skipping a window only when its plan would fail --------------------------------
+def _grid(h: int, w: int) -> GridMap:
+    free = np.ones((h, w), dtype=bool)
+    return GridMap("t", free, ~free, 0.05, (0.0, 0.0), 0.0)
+
+
+def test_start_cut_off_only_when_the_window_plan_fails():
+    rng = np.random.default_rng(5)
+    grid = _grid(50, 50)
+    outcomes = {True: 0, False: 0}
+    for _ in range(60):
+        F = np.full((50, 50), 2.0)
+        wall = int(rng.integers(5, 45))
+        F[:, wall] = 0.0  # a wall, sometimes with a door
+        if rng.random() < 0.5:
+            door = int(rng.integers(0, 48))
+            F[door:door + 2, wall] = 2.0
+        goal, start = (25, int(rng.integers(0, wall))), (int(rng.integers(0, 50)), int(rng.integers(0, 50)))
+        if F[start] <= 0:
+            continue
+        start_xy = grid.points_from_cells(np.array([start]))[0] + rng.uniform(-0.02, 0.02, 2)
+        cut = _start_cut_off(F, np.array(goal), start_xy, grid=grid, or_=0, oc=0)
+        outcomes[cut] += 1
+        fmm_path._LAST_FRONT.clear()
+        goal_xy = grid.points_from_cells(np.array([goal]))[0]
+        if cut:
+            with pytest.raises(PlanningError):
+                plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy)
+        else:
+            plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy)  # does not raise
+    fmm_path._LAST_FRONT.clear()
+    assert outcomes[True] and outcomes[False]
+
+
+# -- the high-level planner's component cache -------------------------------------------------------
+def test_component_cache_matches_a_fresh_label():
+    from common.planning.high_level import HighLevelPlanner
+
+    rng = np.random.default_rng(9)
+    hl = HighLevelPlanner.__new__(HighLevelPlanner)  # only _component's state is needed
+    hl._comp_cache = None
+    hl._near_flat = rng.integers(0, 40 * 50, 40 * 50)
+    passable = rng.random((40, 50)) < 0.6
+    for i in range(30):
+        if i % 3:  # change a few cells, or keep the same map (the cached case)
+            flip = rng.integers(0, passable.size, 5)
+            passable.ravel()[flip] = ~passable.ravel()[flip]
+        cells = np.argwhere(passable)
+        src = tuple(int(v) for v in cells[rng.integers(0, len(cells))])
+        lab, _ = ndimage.label(passable)
+        ok, near_ok = hl._component(passable.copy(), src)
+        assert np.array_equal(ok, (lab == lab[src]).ravel())
+        assert np.array_equal(near_ok, ok[hl._near_flat])
