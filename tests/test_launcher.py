@@ -6,23 +6,11 @@ import os
 import signal
 import subprocess
 import sys
-from pathlib import Path
+
+from process_tools import pid_of  # tests/ is on sys.path (pytest prepend mode)
 
 from common.keys import Keys
 from services.runtime import Node, ZenohConfig
-
-
-def _pid_of(module: str, robot: str) -> int | None:
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmd = (entry / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if module.encode() in cmd and robot.encode() in cmd:
-            return int(entry.name)
-    return None
 
 
 def test_mada_up_reports_a_killed_service_by_name(tmp_path):
@@ -39,7 +27,7 @@ def test_mada_up_reports_a_killed_service_by_name(tmp_path):
         with Node("up-test", Keys(robot), ZenohConfig(connect=(endpoint,))) as node:
             watch = node.watch_liveliness()
             assert watch.wait_for(lambda alive: {"planner", "follower", "simulator"} <= alive, timeout_s=60)
-            pid = _pid_of("services.follower", robot)
+            pid = pid_of("services.follower", robot)
             assert pid is not None
             os.kill(pid, signal.SIGKILL)
             _, err = up.communicate(timeout=60)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from process_tools import pid_of  # tests/ is on sys.path (pytest prepend mode)
 from rerun.chunk import RrdReader
 
 from common import messages as m
@@ -284,17 +285,6 @@ def test_killing_each_service_in_turn_leaves_the_mission_unchanged(tmp_path, ref
 
 
 # -- mada up --restart ---------------------------------------------------------------------------
-def _pid_of(module: str, robot: str) -> int | None:
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmd = (entry / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if module.encode() in cmd and robot.encode() in cmd:
-            return int(entry.name)
-    return None
 
 
 def test_mada_up_restarts_a_killed_service_and_the_mission_is_unchanged(tmp_path, reference):
@@ -311,7 +301,7 @@ def test_mada_up_restarts_a_killed_service_and_the_mission_is_unchanged(tmp_path
         with Node("up-restart-test", Keys(robot), ZenohConfig(connect=(endpoint,))) as node:
             clock = node.latest(Keys(robot).clock, m.Clock)
             assert clock.wait_for(lambda c: c.step >= 100, timeout_s=DEADLINE_S) is not None
-            pid = _pid_of("services.planner", robot)
+            pid = pid_of("services.planner", robot)
             assert pid is not None
             os.kill(pid, signal.SIGKILL)
             assert (out / "state" / mission_id / "planner.wal").exists()  # the default state dir
