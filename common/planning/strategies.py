@@ -11,6 +11,7 @@ descent on that F (Sec. 7.2.2), and the follower is chosen separately.
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -125,50 +126,25 @@ def _velocity_inputs_key(view: WorldView) -> tuple:
 StrategyFactory = Callable[..., Strategy]
 
 
-def _greedy(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
-    from common.planning.baselines import GreedyStrategy  # baselines imports this module
+def _lazy(module: str, class_name: str) -> StrategyFactory:
+    """A factory importing ``module`` on first use (those modules import this one)."""
 
-    return GreedyStrategy(plan, robot=robot, cfg=cfg)
+    def make(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
+        cls = getattr(importlib.import_module(module), class_name)
+        return cls(plan, robot=robot, cfg=cfg)
 
-
-def _madp(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
-    from common.planning.baselines import MadpStrategy  # baselines imports this module
-
-    return MadpStrategy(plan, robot=robot, cfg=cfg)
-
-
-def _m_sfmm(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
-    from common.planning.social import MSfmmStrategy  # social imports this module
-
-    return MSfmmStrategy(plan, robot=robot, cfg=cfg)
-
-
-def _mada_sfmm(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
-    from common.planning.social import MadaSfmmStrategy  # social imports this module
-
-    return MadaSfmmStrategy(plan, robot=robot, cfg=cfg)
-
-
-def _cbdb(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
-    from common.planning.cbdb import CbdbStrategy  # cbdb imports this module
-
-    return CbdbStrategy(plan, robot=robot, cfg=cfg)
-
-
-def _dd(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
-    from common.planning.dijkstra import DdStrategy  # dijkstra imports this module
-
-    return DdStrategy(plan, robot=robot, cfg=cfg)
+    make.__name__ = f"make_{class_name}"
+    return make
 
 
 STRATEGIES: dict[str, StrategyFactory] = {
     "mada": MadaStrategy,
-    "greedy": _greedy,
-    "madp": _madp,
-    "m-sfmm": _m_sfmm,  # Sec. 8.4.2 (common.planning.social)
-    "mada-sfmm": _mada_sfmm,  # Sec. 8.4.2 (common.planning.social)
-    "cbdb": _cbdb,  # Sec. 8.4.1 (common.planning.cbdb)
-    "dd": _dd,  # Sec. 8.3.2 Dijkstra + DWA (common.planning.dijkstra)
+    "greedy": _lazy("common.planning.baselines", "GreedyStrategy"),
+    "madp": _lazy("common.planning.baselines", "MadpStrategy"),
+    "m-sfmm": _lazy("common.planning.social", "MSfmmStrategy"),  # Sec. 8.4.2
+    "mada-sfmm": _lazy("common.planning.social", "MadaSfmmStrategy"),  # Sec. 8.4.2
+    "cbdb": _lazy("common.planning.cbdb", "CbdbStrategy"),  # Sec. 8.4.1
+    "dd": _lazy("common.planning.dijkstra", "DdStrategy"),  # Sec. 8.3.2 Dijkstra + DWA
 }
 
 
