@@ -12,6 +12,7 @@ service's stderr reports the rejected payloads on the keys it reads. A sim_statu
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import subprocess
@@ -174,6 +175,9 @@ def test_garbage_on_every_key_does_not_change_the_mission(tmp_path):
             garbage.start()
             code = procs["simulator"].wait(timeout=120)
             rounds = garbage.rounds
+            for p in procs.values():  # the others end on their own once the mission has ended
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.wait(timeout=30)
         finally:
             garbage.close()
             stop_processes(procs.values())
