@@ -129,9 +129,17 @@ def _array_from_wire(raw: Any, spec: Arr, where: str) -> np.ndarray:
     dt = np.dtype(dtype)
     if len(data) != n * dt.itemsize:
         raise _fail(f"{where} data has {len(data)} bytes, expected {n * dt.itemsize} for shape {shape}")
-    if dt.kind == "b" and data and max(data) > 1:
+    if dt.kind == "b" and data.translate(None, b"\x00\x01"):
         raise _fail(f"{where} bool data must contain only bytes 0 and 1")
-    return np.frombuffer(data, dtype=dt).reshape(shape)
+    for axis, (got, want) in enumerate(zip(shape, spec.shape, strict=True)):
+        if want is not None and got != want:
+            raise _fail(f"{where} must have size {want} on axis {axis}, got shape {tuple(shape)}")
+    arr = np.frombuffer(data, dtype=dt).reshape(shape)  # contiguous and read-only
+    if n and dt.kind == "f" and spec.finite and not np.isfinite(arr).all():
+        raise _fail(f"{where} must contain only finite values")
+    if n and spec.nonneg and dt.kind in "if" and (arr < 0).any():
+        raise _fail(f"{where} must contain only non-negative values")
+    return arr
 
 
 @dataclass(frozen=True)
@@ -203,16 +211,27 @@ class _FieldSpec:
         return value
 
     def from_wire(self, raw: Any, where: str) -> Any:
-        """Receiver side: the exact wire type, no conversions."""
+        """Receiver side: the exact wire type, no conversions, and every check of ``coerce``.
+
+        ``decode`` builds the message from these values without running ``coerce`` again.
+        """
         k = self.kind
         if k in ("float", "int", "bool", "str"):
-            want = {"float": float, "int": int, "bool": bool, "str": str}[k]
+            want = _WIRE_TYPES[k]
             if type(raw) is not want:
                 raise _fail(f"{where} must be a {k} on the wire, got {type(raw).__name__}")
+            if k == "float" and not math.isfinite(raw):
+                raise _fail(f"{where} must be a finite float, got {raw}")
+            if k == "int" and not _INT64_MIN <= raw <= _INT64_MAX:
+                raise _fail(f"{where} must fit in 64 bits, got {raw}")
+            if k == "str" and len(raw) > MAX_STR_CHARS:
+                raise _fail(f"{where} is longer than {MAX_STR_CHARS} characters")
             return raw
         if k == "shape2":
             if type(raw) is not list or len(raw) != 2 or not all(type(v) is int for v in raw):
                 raise _fail(f"{where} must be a list of two integers on the wire")
+            if raw[0] < 0 or raw[1] < 0:
+                raise _fail(f"{where} must be non-negative, got {tuple(raw)}")
             return tuple(raw)
         if k == "array":
             return _array_from_wire(raw, self.arr, where)
@@ -220,7 +239,13 @@ class _FieldSpec:
             raise _fail(f"{where} must be a list of arrays on the wire")
         if len(raw) > MAX_LIST_ITEMS:
             raise _fail(f"{where} has more than {MAX_LIST_ITEMS} arrays")
-        return tuple(_array_from_wire(v, self.arr, f"{where}[{i}]") for i, v in enumerate(raw))
+        out = tuple(_array_from_wire(v, self.arr, f"{where}[{i}]") for i, v in enumerate(raw))
+        if sum(a.size for a in out) > MAX_ARRAY_ELEMENTS:
+            raise _fail(f"{where} holds more than {MAX_ARRAY_ELEMENTS} elements in total")
+        return out
+
+
+_WIRE_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
 
 
 def _array_to_wire(arr: np.ndarray) -> dict:
@@ -635,8 +660,11 @@ def decode(data: bytes, expected_type: type[M]) -> M:
     if got != want:
         missing, extra = sorted(want - got), sorted(map(str, got - want))
         raise MessageError(f"{name} payload has missing fields {missing} and extra fields {extra}")
-    values = {s.name: s.from_wire(body[s.name], f"{name}.{s.name}") for s in specs}
-    return expected_type(**values)
+    msg = object.__new__(expected_type)  # from_wire made every check of __post_init__'s coerce
+    for s in specs:
+        object.__setattr__(msg, s.name, s.from_wire(body[s.name], f"{name}.{s.name}"))
+    msg._check()
+    return msg
 
 
 # --------------------------------------------------------------------------- counting

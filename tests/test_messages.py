@@ -319,6 +319,21 @@ def test_non_finite_scalars_and_arrays_are_rejected():
     m.decode(m.encode(scan()), m.Scan)  # NaN / inf ranges are legal readings
 
 
+def test_decoding_keeps_every_check_the_constructor_makes():
+    # decode builds messages without running __post_init__ again: the wire checks must cover it
+    rejects(tamper(m.Clock(1, 2.0), step=2**64 - 1), m.Clock, "must fit in 64 bits")
+    rejects(tamper(m.Clock(1, 2.0), step=-3), m.Clock, "step must be non-negative")
+    status = m.MissionStatus(0.0, 0, "running", 0.5, "")
+    rejects(tamper(status, monitored_ratio=1.5), m.MissionStatus, "must be in [0, 1]")
+    rejects(tamper(status, state="flying"), m.MissionStatus, "must be one of")
+    snap = m.decode(m.encode(status), m.MissionStatus)
+    assert snap == status and type(snap.monitored_ratio) is float
+    ob = m.Obstacles(0.0, 0, [1, 2], [[0.0, 0.0]] * 2, [[0.0, 0.0]] * 2, [0.1] * 2, [True] * 2,
+                     [True] * 2, np.zeros((0, 2)))
+    short = _array_wire(ob, "radii_m", shape=[1], data=np.array([0.1]).tobytes())
+    rejects(short, m.Obstacles, "must have equal lengths")
+
+
 def _array_wire(msg, field, **changes):
     raw = msgpack.unpackb(m.encode(msg))
     raw[field].update(changes)
