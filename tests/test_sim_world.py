@@ -33,11 +33,16 @@ def hall() -> GridMap:
 REGIONS = (box(1.0, 1.0, 4.5, 7.0), box(5.5, 1.0, 9.0, 7.0))
 
 
-def run(seed: int, steps: int = 150):
+def run(seed: int, steps: int = 150, prepare=lambda i: False):
     sim = Simulator(hall(), robot=RobotConfig(), start=Pose2D(2.5, 4.0, 0.0), people_regions=REGIONS,
                     n_people=12, speed="fast", seed=seed)
     people, scans, poses = [], [], []
     for i in range(steps):
+        if prepare(i):
+            before = sim.people()
+            sim.prepare_step()
+            sim.prepare_step()  # a second call changes nothing
+            assert sim.people().tobytes() == before.tobytes()  # queries still see this step
         sim.step(0.4, 0.6 * math.sin(0.05 * i))
         people.append(sim.people())
         poses.append((sim.robot_pose.x_m, sim.robot_pose.y_m, sim.robot_pose.yaw_rad))
@@ -50,6 +55,30 @@ def test_same_seed_same_run_bit_for_bit():
     a, b = run(11), run(11)
     for x, y in zip(a, b, strict=True):
         assert x.tobytes() == y.tobytes()
+
+
+def test_drawing_the_people_ahead_changes_nothing():
+    # the simulator service draws the crowd's next step while the planners compute the command
+    plain = run(11)
+    for prepare in (lambda i: True, lambda i: i % 3 == 1):
+        for x, y in zip(plain, run(11, prepare=prepare), strict=True):
+            assert x.tobytes() == y.tobytes()
+
+
+def test_a_snapshot_taken_after_drawing_ahead_resumes_identically():
+    import pickle
+
+    sim = Simulator(hall(), robot=RobotConfig(), start=Pose2D(2.5, 4.0, 0.0), people_regions=REGIONS,
+                    n_people=12, speed="fast", seed=5)
+    for _ in range(20):
+        sim.step(0.3, 0.1)
+    sim.prepare_step()
+    twin = pickle.loads(pickle.dumps(sim))
+    for _ in range(20):
+        sim.step(0.3, -0.1)
+        twin.step(0.3, -0.1)
+        assert sim.people().tobytes() == twin.people().tobytes()
+        assert sim.scan().ranges_m.tobytes() == twin.scan().ranges_m.tobytes()
 
 
 def test_different_seed_different_run():

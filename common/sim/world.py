@@ -80,6 +80,7 @@ class Simulator:
             cfg=cfg,
             rng=self._rng,
         )
+        self._crowd_next: Crowd | None = None  # the people's next step, drawn ahead (prepare_step)
 
     # -- snapshots (services/checkpoint.py) ----------------------------------
     def __getstate__(self) -> dict:
@@ -88,16 +89,21 @@ class Simulator:
         state = self.__dict__.copy()
         state["_field"] = None
         state["_laser"] = None
-        crowd = copy.copy(self._crowd)
-        crowd.field = None
-        state["_crowd"] = crowd
+        for name in ("_crowd", "_crowd_next"):
+            if state.get(name) is not None:
+                crowd = copy.copy(state[name])
+                crowd.field = None
+                state[name] = crowd
         return state
 
     def __setstate__(self, state: dict) -> None:
+        state.setdefault("_crowd_next", None)
         self.__dict__.update(state)
         self._field = BlockedField.from_grid(self.grid)
         self._laser = LaserModel(self._field, self.cfg)
-        self._crowd.field = self._field
+        for crowd in (self._crowd, self._crowd_next):
+            if crowd is not None:
+                crowd.field = self._field
 
     # -- state ---------------------------------------------------------------
     @property
@@ -135,8 +141,28 @@ class Simulator:
         x, y, yaw = integrate_arc(self._x, self._y, self._yaw, v, w, dt)
         self._x, self._y, self._yaw = float(x), float(y), float(yaw)
         self._v, self._w = v, w
-        self._crowd.step(self._rng)
+        if self._crowd_next is None:
+            self._crowd.step(self._rng)
+        else:
+            self._crowd, self._crowd_next = self._crowd_next, None
         self._step += 1
+
+    def prepare_step(self) -> None:
+        """Move the people of the next step now, ahead of ``step``.
+
+        The people's motion does not depend on the robot's command, so the simulator process draws
+        it while the planning side computes that command (the lockstep critical path gets shorter).
+        ``step`` then takes it: the world evolves bit-identically with or without this call.
+        Until then every query (scan, collision, people) still sees the current step.
+        """
+        if self._crowd_next is not None:
+            return
+        nxt = copy.copy(self._crowd)
+        for name, value in vars(self._crowd).items():
+            if isinstance(value, np.ndarray):
+                setattr(nxt, name, value.copy())
+        nxt.step(self._rng)
+        self._crowd_next = nxt
 
     # -- sensing and metrics -------------------------------------------------
     def scan(self) -> LaserScan:

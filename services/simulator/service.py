@@ -221,6 +221,7 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, steps: _Step
         k = sensed.pose.step
         _publish(pub_clock, pub_pose, pub_scan, sensed)
         _log_sensed(log, side, sensed, radius)
+        side.sim.prepare_step()  # while the planning side computes step k's command
         waited = 0.0
         while True:
             joined = joiner.next(args.resend, stop=stop)
