@@ -9,6 +9,8 @@ its cached answer: the exchange is idempotent.
 
 from __future__ import annotations
 
+import functools
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -24,15 +26,33 @@ class Joined:
 
 
 class StepJoiner:
+    """The inputs of each step, joined from several queues; the consumer wakes once per step.
+
+    The delivering threads note which steps arrived and wake the consumer only when a step
+    has all its inputs: a stage is not interrupted by every message of a burst (each early wake
+    would take the interpreter lock from the thread decoding the next message).
+    """
+
     def __init__(self, queues: dict[str, Queue], *, keep_steps: int = 64) -> None:
         self._queues = queues
         self._buf: dict[str, dict[int, Any]] = {name: {} for name in queues}
         self._last_done = -1
         self._keep = keep_steps
+        self._cond = threading.Condition()
+        self._arrived: dict[str, set[int]] = {name: set() for name in queues}  # a superset of the steps held
+        for name, q in queues.items():
+            q.add_listener(functools.partial(self._offered, name))
 
     @property
     def last_step(self) -> int:
         return self._last_done
+
+    def _offered(self, name: str, msg: Any) -> None:  # a delivering thread, after the queue took msg
+        step = int(msg.step)
+        with self._cond:
+            self._arrived[name].add(step)
+            if all(step in steps for steps in self._arrived.values()):
+                self._cond.notify_all()
 
     def _drain(self) -> None:
         for name, q in self._queues.items():
@@ -42,27 +62,26 @@ class StepJoiner:
     def next(self, timeout_s: float, *, stop=None) -> Joined | None:
         """The next complete step, or None after ``timeout_s`` (or once ``stop`` is set)."""
         deadline = time.monotonic() + timeout_s
-        while True:
-            self._drain()
-            common = set.intersection(*(set(b) for b in self._buf.values()))
-            if common:
-                k = min(common)
-                msgs = {name: b.pop(k) for name, b in self._buf.items()}
-                duplicate = k <= self._last_done
-                if not duplicate:
-                    self._last_done = k
-                    for b in self._buf.values():  # inputs of older steps can never complete now
-                        for old in [s for s in b if s < k - self._keep]:
-                            del b[old]
-                return Joined(k, msgs, duplicate)
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 or (stop is not None and stop.is_set()):
-                return None
-            # block on the input that is behind: empty first, else the one with the oldest newest step
-            name = min(self._buf, key=lambda n: max(self._buf[n], default=-1))
-            msg = self._queues[name].take(timeout_s=min(remaining, 0.05))  # a condition wait, not a sleep
-            if msg is not None:
-                self._buf[name][int(msg.step)] = msg
+        with self._cond:
+            while True:
+                self._drain()  # under the lock: a step noted after this is noted again below
+                self._arrived = {name: set(b) for name, b in self._buf.items()}
+                common = set.intersection(*self._arrived.values())
+                if common:
+                    break
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or (stop is not None and stop.is_set()):
+                    return None
+                self._cond.wait(min(remaining, 0.05))  # a condition wait (0.05 s: to notice ``stop``)
+        k = min(common)
+        msgs = {name: b.pop(k) for name, b in self._buf.items()}
+        duplicate = k <= self._last_done
+        if not duplicate:
+            self._last_done = k
+            for b in self._buf.values():  # inputs of older steps can never complete now
+                for old in [s for s in b if s < k - self._keep]:
+                    del b[old]
+        return Joined(k, msgs, duplicate)
 
 
 class NewestInputs:

@@ -232,6 +232,11 @@ class Queue(Generic[M]):
         self._items: deque[M] = deque()
         self._dropped = 0
         self._closed = False
+        self._listeners: list[Callable[[M], None]] = []
+
+    def add_listener(self, listener: Callable[[M], None]) -> None:
+        """Call ``listener(msg)`` on the delivering thread after each message is queued."""
+        self._listeners.append(listener)
 
     def _offer(self, msg: M) -> None:
         deadline = _deadline(self._full_wait_s)
@@ -248,6 +253,8 @@ class Queue(Generic[M]):
                           f"({self._dropped} so far)")
             self._items.append(msg)
             self._cond.notify_all()
+        for listener in self._listeners:
+            listener(msg)
 
     def _close(self) -> None:
         with self._cond:
