@@ -60,6 +60,16 @@ def _fraction(text: str) -> float:
     return value
 
 
+def _cpu_latency(text: str) -> int | str:
+    from services.cpu_latency import parse_latency
+
+    try:
+        value = parse_latency(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return "off" if value is None else value
+
+
 def add_restart_options(p: argparse.ArgumentParser) -> None:
     """The crash-and-restart options of `mada up` (kept here so that the CLI never imports zenoh)."""
     p.add_argument(
@@ -155,6 +165,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--realtime",
         action="store_true",
         help="real-time mode (the world runs at wall-clock speed; default: lockstep)",
+    )
+    p.add_argument(
+        "--cpu-latency-us",
+        type=_cpu_latency,
+        default=None,
+        help="hold this CPU wake-up latency bound (PM QoS) during the mission, or 'off' "
+        "(default: 0 in lockstep, off in real time) (env MADA_CPU_LATENCY_US)",
     )
     add_restart_options(p)
 

@@ -28,6 +28,7 @@ from pathlib import Path
 
 from common.errors import UserInputError
 from common.keys import Keys
+from services.cpu_latency import ENV, CpuLatencyHold, parse_latency
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
 SERVICES = ("perception", "planner", "follower", "simulator")  # the simulator last: it waits for the others
@@ -96,7 +97,29 @@ def mission_argv(args: argparse.Namespace) -> list[str]:
     return out
 
 
+def cpu_latency_setting(args: argparse.Namespace) -> int | None:
+    """The PM QoS bound `mada up` holds: the option, else MADA_CPU_LATENCY_US, else 0 in lockstep."""
+    value = getattr(args, "cpu_latency_us", None)
+    if value is None and os.environ.get(ENV, "").strip():
+        try:
+            value = parse_latency(os.environ[ENV])
+        except ValueError as exc:
+            raise UserInputError(f"{ENV} {exc}") from None
+        return value
+    if value is None:
+        return None if getattr(args, "realtime", False) else 0
+    return None if value == "off" else int(value)
+
+
 def run_up(args: argparse.Namespace) -> UpResult:
+    with CpuLatencyHold(cpu_latency_setting(args)) as hold:
+        if hold.error is not None:
+            print(f"mada up: CPU idle states not limited ({hold.error}); lockstep steps run slower "
+                  "(services/cpu_latency.py)", file=sys.stderr, flush=True)
+        return _run_up(args)
+
+
+def _run_up(args: argparse.Namespace) -> UpResult:
     mission_id = uuid.uuid4().hex[:12]
     port = free_tcp_port()
     endpoint = loopback_endpoint(port)
