@@ -361,6 +361,14 @@ def bench_scaling(
 # -- command -----------------------------------------------------------------------------------
 
 def run_bench_command(args: argparse.Namespace) -> int:
+    from services.cpu_latency import CpuLatencyHold
+
+    # the same CPU idle setting for the in-process and the distributed figures (`mada up` holds it)
+    with CpuLatencyHold(0) as hold:
+        return _run_bench(args, cpu_latency_held=hold.held)
+
+
+def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool) -> int:
     quick = bool(args.quick)
     repeats = 1 if quick else 3
     seeds = [0] if quick else [0, 1, 2]
@@ -368,7 +376,7 @@ def run_bench_command(args: argparse.Namespace) -> int:
     mission_s = 15.0 if quick else 600.0
     scaling_res = (0.1,) if quick else (0.1, 0.05, 0.025)
     scaling_s = 5.0 if quick else 60.0
-    out: dict = {"machine": machine(), "quick": quick}
+    out: dict = {"machine": machine() | {"cpu_latency_0us_held": cpu_latency_held}, "quick": quick}
     say = print
     say(f"machine: {out['machine']['cpu']} ({out['machine']['cores']} cores), "
         f"load {out['machine']['loadavg_at_start']}")

@@ -49,6 +49,7 @@ def test_bench_quick_writes_the_required_keys(run_mada, tmp_path):
     assert isinstance(mach["cpu"], str) and mach["cpu"]
     assert isinstance(mach["cores"], int) and mach["cores"] >= 1
     assert isinstance(mach["python"], str) and mach["python"].count(".") == 2
+    assert isinstance(mach["cpu_latency_0us_held"], bool)
 
 
 def _grid(free: np.ndarray, occ: np.ndarray, res: float = 0.05) -> GridMap:
