@@ -155,3 +155,94 @@ def test_window_and_collision_invariants(v_r, w_r, yaw, obs):
             d = np.hypot(arc[0, :, None, 0] - pts[None, :, 0], arc[0, :, None, 1] - pts[None, :, 1])
             assert d.min() >= ROBOT.radius_m
         assert np.all(f.clearance(arc[0], None) >= 0)
+
+
+# -- walls: corners, doors, and the margin never traded for a person's ----------------------------
+RES = 0.05
+
+
+def _plan(occ):
+    grid = grid_from_occ(occ, RES, "walls")
+    d_so = static_distance_m(grid)
+    return types.SimpleNamespace(grid=grid, d_so_m=d_so, cspace_free=d_so >= ROBOT.radius_m + 0.1)
+
+
+def _drive(f, pose, path, steps, obstacle=None):
+    obstacle = np.zeros((0, 2)) if obstacle is None else obstacle
+    vel, track = (0.0, 0.0), [(pose.x_m, pose.y_m)]
+    for _ in range(steps):
+        v, w = f.command(pose=pose, velocity=vel, path_xy=path, obstacle_points_xy=obstacle, dt_s=DT)
+        th = pose.yaw_rad + w * DT
+        pose = Pose2D(pose.x_m + v * DT * math.cos(th), pose.y_m + v * DT * math.sin(th), th)
+        vel = (v, w)
+        track.append((pose.x_m, pose.y_m))
+    return pose, np.array(track)
+
+
+def _true_wall_distance(grid, pts):
+    """Exact distance from points to the blocked cell squares (brute force)."""
+    r, c = np.nonzero(grid.occupied)
+    lo = np.stack([c, r], axis=1) * RES  # grid_from_occ: origin (0, 0), no rotation
+    hi = lo + RES
+    px, py = pts[:, None, 0], pts[:, None, 1]
+    dx = np.maximum(0, np.maximum(lo[None, :, 0] - px, px - hi[None, :, 0]))
+    dy = np.maximum(0, np.maximum(lo[None, :, 1] - py, py - hi[None, :, 1]))
+    d = np.hypot(dx, dy)
+    return d.min(axis=1)
+
+
+def test_a_path_round_a_corner_is_followed_without_cutting_it():
+    """An L-shaped corridor 0.8 m wide: the carrot stays in sight, so the robot turns the corner."""
+    occ = np.ones((80, 80), dtype=bool)  # 4 m x 4 m of wall
+    occ[10:26, 10:70] = False  # the east-west leg, y in [0.5, 1.3)
+    occ[10:70, 54:70] = False  # the north leg, x in [2.7, 3.5)
+    plan = _plan(occ)
+    path = np.concatenate([np.stack([np.linspace(0.9, 3.1, 45), np.full(45, 0.9)], axis=1),
+                           np.stack([np.full(45, 3.1), np.linspace(0.95, 3.2, 45)], axis=1)])
+    f = DwaFollower(plan, ROBOT)
+    pose, track = _drive(f, Pose2D(0.9, 0.9, 0.0), path, 300)
+    assert _true_wall_distance(plan.grid, track).min() > ROBOT.radius_m  # never touched a wall
+    assert pose.y_m > 2.8  # went round the corner and up the north leg
+
+
+def test_a_door_barely_wider_than_the_robot_is_passed():
+    """A wall with a 0.6 m door (the FMM path's clearance R + 0.1 m at its centre): no freezing."""
+    occ = np.zeros((60, 100), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[:, 50] = True
+    occ[24:36, 50] = False  # the door, y in [1.2, 1.8)
+    plan = _plan(occ)
+    path = np.stack([np.linspace(0.6, 4.4, 77), np.full(77, 1.5)], axis=1)
+    f = DwaFollower(plan, ROBOT)
+    pose, track = _drive(f, Pose2D(0.6, 1.35, 0.3), path, 200)  # off the centre line, turned
+    assert _true_wall_distance(plan.grid, track).min() > ROBOT.radius_m
+    assert pose.x_m > 4.0
+
+
+def test_a_person_in_the_margin_does_not_open_the_walls():
+    """A person inside the people margin relaxes that bound only: no arc is admitted into a wall."""
+    occ = np.zeros((60, 100), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    plan = _plan(occ)
+    f = DwaFollower(plan, ROBOT)
+    path = np.stack([np.linspace(2.0, 4.0, 41), np.full(41, 0.35)], axis=1)
+    for yaw in (-0.4, -0.2, 0.0):
+        pose = Pose2D(2.0, 0.35, yaw)  # 0.3 m from the south wall's surface
+        person = np.array([[1.95, 0.58], [2.0, 0.59], [2.05, 0.58]])  # ~0.23 m: inside R + margin
+        v, w = f.command(pose=pose, velocity=(0.2, 0.0), path_xy=path, obstacle_points_xy=person, dt_s=DT)
+        assert f.last_admissible > 0
+        arc, _ = f.arcs(pose, np.array([v]), np.array([w]))
+        assert _true_wall_distance(plan.grid, arc[0]).min() > ROBOT.radius_m
+
+
+def test_the_small_scenario_mission_that_scraped_a_wall_no_longer_does():
+    """Regression: mada + DWA on `small`, seed 1, hit a wall at t = 98.1 s (cell-centre wall check,
+    corner cut towards a carrot behind the corner). Since: no wall contact, monitoring goes on."""
+    from common.mission.config import MissionConfig
+    from common.mission.runner import run_mission
+
+    res = run_mission(MissionConfig(map="small", strategy="mada", follower="dwa", obstacles=25, seed=1,
+                                    max_time_s=110.0))
+    s = res.summary
+    assert s["collision_with"] != "wall"
+    assert s["end_reason"] in ("timeout", "complete") and s["monitored_ratio"] > 0.45

@@ -6,13 +6,18 @@ Per control period:
   n [-w_max, w_max], sampled on an ``n_v`` x ``n_w`` lattice (the window's edges included);
 - each (v, w) is simulated as an exact circular arc over ``horizon_s`` in ``step_s`` steps;
 - an arc is inadmissible when one of its points comes within ``R + obstacle_margin_m`` of a scan
-  obstacle point (returns on free space) or stands on a cell with D_so < R (``plan.d_so_m``; outside
-  the map counts as blocked). If the robot is already inside that margin (a person walked into it),
-  arcs that do not make the violation worse are admitted so that the robot can back out of it;
+  obstacle point (returns on free space) or within ``R + wall_margin_m`` of a wall (D_so of
+  ``plan.d_so_m``, interpolated bilinearly between cell centres: the cell-centre value alone is off
+  by up to half a cell diagonal; outside the map counts as a wall). The two bounds are kept apart:
+  if a person already stands inside the margin, arcs that do not make that worse are admitted (to
+  back out), but never at the walls' expense; at the walls an arc may go ``wall_creep_m`` deeper into
+  the margin than the robot already is (sliding along a wall, through a door), never past half of it;
 - score = w_heading * heading + w_progress * progress + w_clearance * clearance + w_speed * v / v_max
   + w_free * free, with the carrot = the path point ``lookahead_m`` of arc length ahead of the nearest
   one (monotonic progress): heading = 1 - |angle from the arc's end pose to the carrot| / pi;
-  progress = (carrot distance now - at the arc's end) / (v_max horizon); clearance = the end pose's
+  progress = (carrot distance now - at the arc's end) / (v_max horizon), the carrot kept in line of
+  sight (the farthest such path point whose straight segment clears the walls by ``R +
+  carrot_margin_m``: a carrot behind a corner pulls the robot into it); clearance = the end pose's
   distance to the obstacle points (not walls: the FMM path keeps off them and must pass
   narrow doors), capped at ``clearance_cap_m`` / cap; free = Fox's "dist":
   the free length (from obstacle points) of the ray from the robot along the arc's end heading, up to
@@ -46,6 +51,9 @@ class DwaConfig:
     step_s: float = 0.1  # arc simulation step, seconds
     lookahead_m: float = 1.0  # carrot distance along the path ahead of the nearest point, metres
     obstacle_margin_m: float = 0.05  # extra clearance to obstacle points beyond the robot radius, metres
+    wall_margin_m: float = 0.02  # clearance to walls beyond the robot radius, metres (see ``command``)
+    wall_creep_m: float = 0.002  # per command, how much deeper into that margin an arc may go, metres
+    carrot_margin_m: float = 0.06  # the straight line to the carrot keeps this beyond the radius, metres
     clearance_cap_m: float = 0.8  # clearances above this score as full, metres
     w_heading: float = 0.5  # weight of the heading term, dimensionless
     w_progress: float = 1.0  # weight of the progress-to-carrot term, dimensionless
@@ -67,8 +75,9 @@ class DwaConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"dwa.{name} must be a positive number, got {v!r}")
-        non_negative = ("obstacle_margin_m", "w_heading", "w_progress", "w_clearance", "w_speed", "w_free",
-                        "goal_tolerance_m")
+        non_negative = ("obstacle_margin_m", "wall_margin_m", "wall_creep_m", "carrot_margin_m",
+                        "w_heading", "w_progress", "w_clearance",
+                        "w_speed", "w_free", "goal_tolerance_m")
         for name in non_negative:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
@@ -120,21 +129,49 @@ class DwaFollower:
         pts = np.stack([pose.x_m + dx, pose.y_m + dy], axis=-1)
         return pts, th[:, -1]
 
-    def clearance(self, points_xy: np.ndarray, tree: cKDTree | None) -> np.ndarray:
-        """Signed clearance (...,) of points: min(d_obstacle - (R + margin), d_so - R); < 0 = collision."""
+    def wall_distance_m(self, points_xy: np.ndarray) -> np.ndarray:
+        """D_so (N,) at world points, bilinear between cell centres; outside the map = -1 (a wall).
+
+        The cell-centre value alone is off by up to half a cell diagonal (3.5 cm at 0.05 m) for a
+        point elsewhere in the cell: enough to cut a corner into a wall, or, with that much margin,
+        to find no admissible arc in a door the FMM path goes through.
+        """
+        g = self._grid.grid_from_world(points_xy) - 0.5  # (col, row) relative to cell centres
+        c0 = np.floor(g[:, 0]).astype(np.int64)
+        r0 = np.floor(g[:, 1]).astype(np.int64)
+        fc = g[:, 0] - c0
+        fr = g[:, 1] - r0
+        h, w = self._grid.shape
+        out = np.zeros(g.shape[0])
+        for dr, dc, wt in ((0, 0, (1 - fr) * (1 - fc)), (0, 1, (1 - fr) * fc),
+                           (1, 0, fr * (1 - fc)), (1, 1, fr * fc)):
+            r, c = r0 + dr, c0 + dc
+            inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+            val = np.full(g.shape[0], -1.0)
+            val[inside] = self._d_so[r[inside], c[inside]]
+            out += wt * val
+        return out
+
+    def clearances(self, points_xy: np.ndarray, tree: cKDTree | None) -> tuple[np.ndarray, np.ndarray]:
+        """Signed clearances (...,) of points to walls and to obstacle points; < 0 = too close.
+
+        Walls: ``D_so - R - wall_margin_m`` (D_so bilinear, ``wall_distance_m``); obstacle points:
+        ``d - (R + obstacle_margin_m)`` (+inf without points).
+        """
         shape = points_xy.shape[:-1]
         flat = points_xy.reshape(-1, 2)
         R = self._robot.radius_m
-        h, w = self._grid.shape
-        rc = self._grid.cells_from_points(flat)
-        inside = (rc[:, 0] >= 0) & (rc[:, 0] < h) & (rc[:, 1] >= 0) & (rc[:, 1] < w)
-        d_so = np.full(flat.shape[0], -1.0)
-        d_so[inside] = self._d_so[rc[inside, 0], rc[inside, 1]]
-        c = d_so - R
-        if tree is not None:
-            d_ob = tree.query(flat)[0]
-            c = np.minimum(c, d_ob - (R + self._cfg.obstacle_margin_m))
-        return c.reshape(shape)
+        walls = self.wall_distance_m(flat) - R - self._cfg.wall_margin_m
+        if tree is None:
+            people = np.full(flat.shape[0], np.inf)
+        else:
+            people = tree.query(flat)[0] - (R + self._cfg.obstacle_margin_m)
+        return walls.reshape(shape), people.reshape(shape)
+
+    def clearance(self, points_xy: np.ndarray, tree: cKDTree | None) -> np.ndarray:
+        """Signed clearance (...,): the smaller of the wall and the obstacle-point clearances."""
+        walls, people = self.clearances(points_xy, tree)
+        return np.minimum(walls, people)
 
     def free_ray(
         self, origin_xy: np.ndarray, th: np.ndarray, tree: cKDTree | None, ok: np.ndarray
@@ -169,8 +206,28 @@ class DwaFollower:
         stop = int(np.searchsorted(arc, arc[self._idx] + self._cfg.search_window_m, side="right"))
         win = path[self._idx : max(stop, self._idx + 1)]
         self._idx += int(np.argmin(np.hypot(*(win - robot_xy).T)))
-        j = int(np.searchsorted(arc, arc[self._idx] + self._cfg.lookahead_m, side="left"))
-        return path[min(j, path.shape[0] - 1)]
+        j = min(int(np.searchsorted(arc, arc[self._idx] + self._cfg.lookahead_m, side="left")),
+                path.shape[0] - 1)
+        return path[self._visible_ahead(robot_xy, path, self._idx, j)]
+
+    def _visible_ahead(self, robot_xy: np.ndarray, path: np.ndarray, i: int, j: int) -> int:
+        """The farthest of the path points i..j that the robot disc can reach in a straight line.
+
+        A carrot behind a corner pulls the robot into the corner, where no arc is admissible
+        (a DWA local minimum): the carrot is kept in line of sight, as a pure-pursuit follower does.
+        """
+        if j <= i:
+            return j
+        cand = path[i : j + 1]  # (K, 2)
+        u = np.linspace(0.0, 1.0, 12)[None, :, None]
+        seg = robot_xy[None, None, :] + u * (cand[:, None, :] - robot_xy[None, None, :])  # (K, 12, 2)
+        d = self.wall_distance_m(seg.reshape(-1, 2)).reshape(seg.shape[:2])
+        # the disc and ``carrot_margin_m`` fit along the segment (or, squeezed already, it gets no
+        # tighter than where the robot is): a carrot the arcs cannot reach is a trap too
+        need = min(self._robot.radius_m + self._cfg.carrot_margin_m, float(d[0, 0])) - 1e-6
+        clear = (d >= need).all(axis=1)
+        clear[0] = True  # the nearest point: the robot is on it (or must go back to it anyway)
+        return i + int(np.flatnonzero(clear)[-1])
 
     # -- Follower protocol ---------------------------------------------------------------------
     def _brake(self, v_r: float, w_r: float, dt_s: float) -> tuple[float, float]:
@@ -211,10 +268,16 @@ class DwaFollower:
         pts, th_end = self.arcs(pose, vv, ww)
         obs = np.asarray(obstacle_points_xy, dtype=np.float64).reshape(-1, 2)
         tree = cKDTree(obs) if obs.shape[0] else None
-        clear_all = self.clearance(pts, tree)  # (N, S)
-        clear = clear_all.min(axis=1)
-        c0 = float(self.clearance(robot_xy[None], tree)[0])
-        ok = clear >= 0.0 if c0 >= 0.0 else clear >= c0 - 1e-9  # already violating: do not get worse
+        walls, people = self.clearances(pts, tree)  # (N, S) each
+        wall_min, people_min = walls.min(axis=1), people.min(axis=1)
+        w0, p0 = (float(c[0]) for c in self.clearances(robot_xy[None], tree))
+        # each bound on its own, never traded against the other. People: inside the margin already
+        # (a person stepped in), admit the arcs that do not make it worse. Walls: an arc may go
+        # ``wall_creep_m`` deeper into the margin than the robot is (to slide along a wall or
+        # through a door instead of freezing at the margin's edge), but never past half of it
+        half = 0.5 * cfg.wall_margin_m
+        wall_floor = max(min(0.0, w0) - cfg.wall_creep_m, -half) if w0 >= -half else w0 - 1e-9
+        ok = (wall_min >= wall_floor) & (people_min >= min(0.0, p0) - 1e-9)
         self.last_admissible = int(np.count_nonzero(ok))
         if not ok.any():
             return self._brake(v_r, w_r, dt_s)
