@@ -125,7 +125,10 @@ def _run_up(args: argparse.Namespace) -> UpResult:
     endpoint = loopback_endpoint(port)
     robot = args.robot
     restart_max, state_dir, default_state = restart_settings(args)
-    common = ["--robot", robot, "--connect", endpoint, "--recordings", str(args.recordings)]
+    # every service listens on loopback only (zenoh's default, tcp/[::]:0, is every interface):
+    # the peers gossip these locators and connect to each other directly
+    common = ["--robot", robot, "--connect", endpoint, "--listen", loopback_endpoint(0),
+              "--recordings", str(args.recordings)]
     if args.no_rrd:
         common.append("--no-rrd")
     if getattr(args, "realtime", False):

@@ -107,10 +107,10 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                 store.log_step(k, pack_messages(msgs))
             cmd = state.step(k, msgs)
             compute_s = time.perf_counter() - t0
-            if rec is not None:
-                _log_cmd(rec, cmd)
         if cmd is not None:
             pub_cmd.put(cmd)
+            if rec is not None and not joined.duplicate:  # after publishing: off the critical path
+                _log_cmd(rec, cmd)
         if store is not None and compute_s is not None:  # after publishing: the log already holds step k
             store.step_done(k, compute_s, lambda: state, node.log)
     if rec is not None:

@@ -128,17 +128,19 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             if restored is not None and state.restored_cells:
                 n = state.restored_cells
                 node.log(f"restored {n} observed cells from the snapshot of step {restored.step}")
-            if log is not None:
-                log.set_time(k, out.obstacles.stamp_s)
-                log.log_obstacles(out.obstacles)
-                log.log_areas(out.areas)
-                if k % args.observed_every == 0:
-                    log.log_observed(stage.observed.remaining)
         if out is None:
             continue
+        # obstacles before areas: in real time the planner wakes on the areas and takes the newest
+        # obstacles with them. The recording after publishing, off the critical path
         pub_obs.put(out.obstacles)
         pub_areas.put(out.areas)
         pub_seen.put(out.observed)
+        if log is not None and not joined.duplicate:
+            log.set_time(k, out.obstacles.stamp_s)
+            log.log_obstacles(out.obstacles)
+            log.log_areas(out.areas)
+            if k % args.observed_every == 0:
+                log.log_observed(stage.observed.remaining)
         if store is not None and compute_s is not None:  # after publishing: the log already holds step k
             store.step_done(k, compute_s, lambda: state, node.log)
     if rec is not None:

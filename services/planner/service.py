@@ -176,14 +176,14 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             if restored is not None and state.restored_cells:
                 n = state.restored_cells
                 node.log(f"restored {n} observed cells from the snapshot of step {restored.step}")
-            if log is not None:
-                log.set_time(k, out.status.stamp_s)
-                log.log_planner(out.goal, out.path, out.status)
         if out is None:
             continue
-        pub_goal.put(out.goal)
-        pub_path.put(out.path)
+        pub_path.put(out.path)  # the follower's input first; the recording after publishing
         pub_status.put(out.status)
+        pub_goal.put(out.goal)
+        if log is not None and not joined.duplicate:
+            log.set_time(k, out.status.stamp_s)
+            log.log_planner(out.goal, out.path, out.status)
         if store is not None and compute_s is not None:  # after publishing: the log already holds step k
             store.step_done(k, compute_s, lambda: state, node.log)
     if rec is not None:
