@@ -62,15 +62,20 @@ def test_drives_along_a_straight_free_path():
     assert vel[0] == pytest.approx(ROBOT.v_max_mps)
 
 
-def simulate(f, pose, obstacle, steps):
-    vel, track = (0.0, 0.0), []
+def drive(f, pose, path, steps, obstacle=None):
+    obstacle = np.zeros((0, 2)) if obstacle is None else obstacle
+    vel, track = (0.0, 0.0), [(pose.x_m, pose.y_m)]
     for _ in range(steps):
-        v, w = f.command(pose=pose, velocity=vel, path_xy=STRAIGHT, obstacle_points_xy=obstacle, dt_s=DT)
+        v, w = f.command(pose=pose, velocity=vel, path_xy=path, obstacle_points_xy=obstacle, dt_s=DT)
         th = pose.yaw_rad + w * DT
         pose = Pose2D(pose.x_m + v * DT * math.cos(th), pose.y_m + v * DT * math.sin(th), th)
         vel = (v, w)
         track.append((pose.x_m, pose.y_m))
     return pose, np.array(track)
+
+
+def simulate(f, pose, obstacle, steps):
+    return drive(f, pose, STRAIGHT, steps, obstacle)
 
 
 @pytest.mark.parametrize("offset_m", [0.0, 0.1, -0.1])
@@ -167,18 +172,6 @@ def _plan(occ):
     return types.SimpleNamespace(grid=grid, d_so_m=d_so, cspace_free=d_so >= ROBOT.radius_m + 0.1)
 
 
-def _drive(f, pose, path, steps, obstacle=None):
-    obstacle = np.zeros((0, 2)) if obstacle is None else obstacle
-    vel, track = (0.0, 0.0), [(pose.x_m, pose.y_m)]
-    for _ in range(steps):
-        v, w = f.command(pose=pose, velocity=vel, path_xy=path, obstacle_points_xy=obstacle, dt_s=DT)
-        th = pose.yaw_rad + w * DT
-        pose = Pose2D(pose.x_m + v * DT * math.cos(th), pose.y_m + v * DT * math.sin(th), th)
-        vel = (v, w)
-        track.append((pose.x_m, pose.y_m))
-    return pose, np.array(track)
-
-
 def _true_wall_distance(grid, pts):
     """Exact distance from points to the blocked cell squares (brute force)."""
     r, c = np.nonzero(grid.occupied)
@@ -200,7 +193,7 @@ def test_a_path_round_a_corner_is_followed_without_cutting_it():
     path = np.concatenate([np.stack([np.linspace(0.9, 3.1, 45), np.full(45, 0.9)], axis=1),
                            np.stack([np.full(45, 3.1), np.linspace(0.95, 3.2, 45)], axis=1)])
     f = DwaFollower(plan, ROBOT)
-    pose, track = _drive(f, Pose2D(0.9, 0.9, 0.0), path, 300)
+    pose, track = drive(f, Pose2D(0.9, 0.9, 0.0), path, 300)
     assert _true_wall_distance(plan.grid, track).min() > ROBOT.radius_m  # never touched a wall
     assert pose.y_m > 2.8  # went round the corner and up the north leg
 
@@ -214,7 +207,7 @@ def test_a_door_barely_wider_than_the_robot_is_passed():
     plan = _plan(occ)
     path = np.stack([np.linspace(0.6, 4.4, 77), np.full(77, 1.5)], axis=1)
     f = DwaFollower(plan, ROBOT)
-    pose, track = _drive(f, Pose2D(0.6, 1.35, 0.3), path, 200)  # off the centre line, turned
+    pose, track = drive(f, Pose2D(0.6, 1.35, 0.3), path, 200)  # off the centre line, turned
     assert _true_wall_distance(plan.grid, track).min() > ROBOT.radius_m
     assert pose.x_m > 4.0
 
