@@ -99,16 +99,16 @@ def mission_argv(args: argparse.Namespace) -> list[str]:
 
 def cpu_latency_setting(args: argparse.Namespace) -> int | None:
     """The PM QoS bound `mada up` holds: the option, else MADA_CPU_LATENCY_US, else 0 in lockstep."""
-    value = getattr(args, "cpu_latency_us", None)
-    if value is None and os.environ.get(ENV, "").strip():
-        try:
-            value = parse_latency(os.environ[ENV])
-        except ValueError as exc:
-            raise UserInputError(f"{ENV} {exc}") from None
-        return value
-    if value is None:
+    value = getattr(args, "cpu_latency_us", None)  # an int, "off", or None (not given)
+    if value is not None:
+        return None if value == "off" else int(value)
+    text = os.environ.get(ENV, "").strip()
+    if not text:
         return None if getattr(args, "realtime", False) else 0
-    return None if value == "off" else int(value)
+    try:
+        return parse_latency(text)
+    except ValueError as exc:
+        raise UserInputError(f"{ENV} {exc}") from None
 
 
 def run_up(args: argparse.Namespace) -> UpResult:
