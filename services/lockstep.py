@@ -64,7 +64,9 @@ class StepJoiner:
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while True:
-                self._drain()  # under the lock: a step noted after this is noted again below
+                # drained under the lock: a message queued after its queue was drained is noted by
+                # its listener once we wait, so no complete step goes unnoticed
+                self._drain()
                 self._arrived = {name: set(b) for name, b in self._buf.items()}
                 common = set.intersection(*self._arrived.values())
                 if common:

@@ -17,6 +17,7 @@ from common.follower.dwa import DwaConfig, DwaFollower
 from common.geometry import Pose2D
 from common.offline.distance import static_distance_m
 from common.robot import RobotConfig
+from common.sim.collision import BlockedField, discs_hit_blocked
 
 ROBOT = RobotConfig()
 DT = 0.1
@@ -172,16 +173,9 @@ def _plan(occ):
     return types.SimpleNamespace(grid=grid, d_so_m=d_so, cspace_free=d_so >= ROBOT.radius_m + 0.1)
 
 
-def _true_wall_distance(grid, pts):
-    """Exact distance from points to the blocked cell squares (brute force)."""
-    r, c = np.nonzero(grid.occupied)
-    lo = np.stack([c, r], axis=1) * RES  # grid_from_occ: origin (0, 0), no rotation
-    hi = lo + RES
-    px, py = pts[:, None, 0], pts[:, None, 1]
-    dx = np.maximum(0, np.maximum(lo[None, :, 0] - px, px - hi[None, :, 0]))
-    dy = np.maximum(0, np.maximum(lo[None, :, 1] - py, py - hi[None, :, 1]))
-    d = np.hypot(dx, dy)
-    return d.min(axis=1)
+def _touches_a_wall(grid, pts) -> bool:
+    """The simulator's own collision test: does the robot disc at any of ``pts`` overlap a wall?"""
+    return bool(discs_hit_blocked(BlockedField.from_grid(grid), pts, ROBOT.radius_m).any())
 
 
 def test_a_path_round_a_corner_is_followed_without_cutting_it():
@@ -194,7 +188,7 @@ def test_a_path_round_a_corner_is_followed_without_cutting_it():
                            np.stack([np.full(45, 3.1), np.linspace(0.95, 3.2, 45)], axis=1)])
     f = DwaFollower(plan, ROBOT)
     pose, track = drive(f, Pose2D(0.9, 0.9, 0.0), path, 300)
-    assert _true_wall_distance(plan.grid, track).min() > ROBOT.radius_m  # never touched a wall
+    assert not _touches_a_wall(plan.grid, track)
     assert pose.y_m > 2.8  # went round the corner and up the north leg
 
 
@@ -208,7 +202,7 @@ def test_a_door_barely_wider_than_the_robot_is_passed():
     path = np.stack([np.linspace(0.6, 4.4, 77), np.full(77, 1.5)], axis=1)
     f = DwaFollower(plan, ROBOT)
     pose, track = drive(f, Pose2D(0.6, 1.35, 0.3), path, 200)  # off the centre line, turned
-    assert _true_wall_distance(plan.grid, track).min() > ROBOT.radius_m
+    assert not _touches_a_wall(plan.grid, track)
     assert pose.x_m > 4.0
 
 
@@ -225,7 +219,7 @@ def test_a_person_in_the_margin_does_not_open_the_walls():
         v, w = f.command(pose=pose, velocity=(0.2, 0.0), path_xy=path, obstacle_points_xy=person, dt_s=DT)
         assert f.last_admissible > 0
         arc, _ = f.arcs(pose, np.array([v]), np.array([w]))
-        assert _true_wall_distance(plan.grid, arc[0]).min() > ROBOT.radius_m
+        assert not _touches_a_wall(plan.grid, arc[0])
 
 
 def test_the_small_scenario_mission_that_scraped_a_wall_no_longer_does():

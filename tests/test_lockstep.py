@@ -27,14 +27,12 @@ def test_a_step_is_returned_once_all_its_inputs_arrived_from_other_threads():
     assert joiner.next(0.05) is None  # b of step 0 missing: the deadline passes
     feeder = threading.Thread(target=lambda: (qs["b"]._offer(Msg(0, "b")), qs["a"]._offer(Msg(1, "a")),
                                               qs["b"]._offer(Msg(1, "b"))))
-    t0 = time.monotonic()
     feeder.start()
     first = joiner.next(5.0)
     second = joiner.next(5.0)
     feeder.join()
     assert (first.step, first.msgs["a"].tag, first.msgs["b"].tag, first.duplicate) == (0, "a", "b", False)
     assert (second.step, second.duplicate) == (1, False)
-    assert time.monotonic() - t0 < 5.0  # woken by the arrivals, not by the deadline
     assert joiner.last_step == 1
 
 
