@@ -23,6 +23,7 @@ class Joined:
     step: int
     msgs: dict[str, Any]
     duplicate: bool  # this step was processed before: resend the cached answer
+    early: bool = False  # only the ``early`` inputs of a step not yet complete (they stay queued)
 
 
 class StepJoiner:
@@ -33,10 +34,25 @@ class StepJoiner:
     would take the interpreter lock from the thread decoding the next message).
     """
 
-    def __init__(self, queues: dict[str, Queue], *, keep_steps: int = 64) -> None:
+    def __init__(
+        self,
+        queues: dict[str, Queue],
+        *,
+        keep_steps: int = 64,
+        required: tuple[str, ...] | None = None,
+        early: tuple[str, ...] = (),
+    ) -> None:
+        """``required``: the inputs that make a step complete (default: all); the others are joined
+        when present. ``early``: inputs that, once all in for a step not yet complete, are handed out
+        once ahead (``Joined.early``), so the stage can prepare while the rest of the step arrives."""
         self._queues = queues
+        self._required = tuple(queues) if required is None else tuple(required)
+        self._early = tuple(early)
+        if not self._required or not set(self._required) | set(self._early) <= set(queues):
+            raise ValueError("required and early name queues of the joiner (required not empty)")
         self._buf: dict[str, dict[int, Any]] = {name: {} for name in queues}
         self._last_done = -1
+        self._last_early = -1  # newest step handed out early
         self._keep = keep_steps
         self._cond = threading.Condition()
         self._arrived: dict[str, set[int]] = {name: set() for name in queues}  # a superset of the steps held
@@ -51,8 +67,13 @@ class StepJoiner:
         step = int(msg.step)
         with self._cond:
             self._arrived[name].add(step)
-            if all(step in steps for steps in self._arrived.values()):
+            if self._complete(step, self._required) or (
+                step > self._last_early and self._complete(step, self._early)
+            ):
                 self._cond.notify_all()
+
+    def _complete(self, step: int, names: tuple[str, ...]) -> bool:
+        return bool(names) and all(step in self._arrived[n] for n in names)
 
     def _drain(self) -> None:
         for name, q in self._queues.items():
@@ -68,15 +89,22 @@ class StepJoiner:
                 # its listener once we wait, so no complete step goes unnoticed
                 self._drain()
                 self._arrived = {name: set(b) for name, b in self._buf.items()}
-                common = set.intersection(*self._arrived.values())
+                common = set.intersection(*(self._arrived[n] for n in self._required))
                 if common:
                     break
+                if self._early:
+                    ready = [s for s in set.intersection(*(self._arrived[n] for n in self._early))
+                             if s > self._last_done and s > self._last_early]
+                    if ready:
+                        k = min(ready)
+                        self._last_early = k
+                        return Joined(k, {n: self._buf[n][k] for n in self._early}, False, early=True)
                 remaining = deadline - time.monotonic()
                 if remaining <= 0 or (stop is not None and stop.is_set()):
                     return None
                 self._cond.wait(min(remaining, 0.05))  # a condition wait (0.05 s: to notice ``stop``)
         k = min(common)
-        msgs = {name: b.pop(k) for name, b in self._buf.items()}
+        msgs = {name: b.pop(k) for name, b in self._buf.items() if k in b}
         duplicate = k <= self._last_done
         if not duplicate:
             self._last_done = k
