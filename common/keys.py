@@ -68,6 +68,11 @@ class Keys:
         return self._k("obstacles")
 
     @property
+    def obstacle_points(self) -> str:
+        """ObstaclePoints: the scan returns on free space, ahead of the tracks (the follower's input)."""
+        return self._k("obstacle_points")
+
+    @property
     def dynamic_areas(self) -> str:
         """DynamicAreas: the dynamic areas A and their density."""
         return self._k("dynamic_areas")
@@ -96,6 +101,12 @@ class Keys:
     def cmd_vel(self) -> str:
         """CmdVel: the follower's velocity command."""
         return self._k("cmd_vel")
+
+    @property
+    def cmd_preview(self) -> str:
+        """CmdVel (lockstep only): the command the follower will send if the step's path does not
+        change it, sent ahead so the simulator can compute the next step meanwhile."""
+        return self._k("cmd_preview")
 
     @property
     def mission_status(self) -> str:

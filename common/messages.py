@@ -398,6 +398,17 @@ class Obstacles(Message):
 
 
 @dataclass(frozen=True, eq=False)
+class ObstaclePoints(Message):
+    """The scan returns on free space (Alg. 3 line 1), published as soon as they are detected.
+
+    The same points as ``Obstacles.points_xy``, ahead of the tracks: the follower's input."""
+
+    stamp_s: float  # time of the scan they come from, seconds
+    step: int  # simulator step
+    points_xy: F64_XY  # float64 [M, 2] scan returns on free cells, metres
+
+
+@dataclass(frozen=True, eq=False)
 class DynamicAreas(Message):
     """Dynamic areas A (Sec. 7.2.1): convex hulls of trajectories, density against o_th."""
 
@@ -588,7 +599,7 @@ class MissionConfigMsg(Message):
 
 _TYPES: tuple[type[Message], ...] = (
     Clock, Pose, Scan, Obstacles, DynamicAreas, ObservedDelta, ObservedSnapshot,
-    Goal, Path, CmdVel, MissionStatus, MapMsg, MissionConfigMsg,
+    Goal, Path, CmdVel, MissionStatus, MapMsg, MissionConfigMsg, ObstaclePoints,
 )
 
 

@@ -94,6 +94,7 @@ STRATEGIES = {
     m.Pose: st.builds(m.Pose, FIN, STEP, FIN, FIN, FIN, FIN, FIN),
     m.Scan: scans(),
     m.Obstacles: obstacles(),
+    m.ObstaclePoints: st.builds(m.ObstaclePoints, FIN, STEP, f64(N.map(lambda n: (n, 2)))),
     m.DynamicAreas: areas(),
     m.ObservedDelta: st.builds(
         m.ObservedDelta, FIN, STEP, i64(N, True), i64(N, True), st.integers(0, 10**9), st.integers(0, 10**9)
@@ -147,7 +148,7 @@ def test_message_types_lists_every_message():
     names = [t.__name__ for t in m.message_types()]
     assert names == [
         "Clock", "Pose", "Scan", "Obstacles", "DynamicAreas", "ObservedDelta", "ObservedSnapshot",
-        "Goal", "Path", "CmdVel", "MissionStatus", "MapMsg", "MissionConfigMsg",
+        "Goal", "Path", "CmdVel", "MissionStatus", "MapMsg", "MissionConfigMsg", "ObstaclePoints",
     ]
     assert set(STRATEGIES) == set(m.message_types())
     assert issubclass(m.MessageError, UserInputError)

@@ -42,6 +42,7 @@ def _keys_of(keys: Keys) -> dict[str, type[m.Message]]:
     """Every key of the namespace and the message type its readers expect."""
     return {
         keys.clock: m.Clock, keys.scan: m.Scan, keys.pose: m.Pose, keys.obstacles: m.Obstacles,
+        keys.obstacle_points: m.ObstaclePoints, keys.cmd_preview: m.CmdVel,
         keys.dynamic_areas: m.DynamicAreas, keys.observed: m.ObservedDelta,
         keys.observed_snapshot: m.ObservedSnapshot, keys.goal: m.Goal, keys.path: m.Path,
         keys.cmd_vel: m.CmdVel, keys.mission_status: m.MissionStatus, keys.sim_status: m.MissionStatus,
@@ -54,8 +55,8 @@ def _keys_of(keys: Keys) -> dict[str, type[m.Message]]:
 READS = {
     "perception": ("scan", "pose", "sim_status"),
     "planner": ("pose", "obstacles", "dynamic_areas", "observed", "sim_status"),
-    "follower": ("pose", "path", "obstacles", "sim_status"),
-    "simulator": ("cmd_vel", "mission_status", "path"),
+    "follower": ("pose", "path", "obstacle_points", "sim_status"),
+    "simulator": ("cmd_vel", "cmd_preview", "mission_status", "path"),
 }
 
 

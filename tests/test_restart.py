@@ -102,7 +102,7 @@ def _step(states: dict, stores: dict) -> tuple[int, tuple]:
     pm = {"pose": s.pose, "obstacles": p.obstacles, "areas": p.areas, "observed": p.observed}
     stores["planner"].log_step(k, pack_messages(pm))
     q = states["planner"].step(k, pm, None)
-    fm = {"pose": s.pose, "path": q.path, "obstacles": p.obstacles}
+    fm = {"pose": s.pose, "path": q.path, "points": p.points}
     stores["follower"].log_step(k, pack_messages(fm))
     c = states["follower"].step(k, fm)
     stores["simulator"].log_step(k, pack_messages({"cmd": c, "status": q.status}) | {"planning": []})

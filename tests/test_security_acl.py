@@ -115,6 +115,15 @@ def test_only_the_follower_or_operator_reaches_the_simulator_on_cmd_vel(acl_rout
         steps = _steps_until(cmds, 1) | _steps_until(cmds, 2)
         assert {1, 2} <= steps and 666 not in steps
         assert sim.counter.rejected(keys.cmd_vel) == 0
+        # the lockstep preview of the command: the follower only (not even the operator)
+        previews = sim.queue(keys.cmd_preview, m.CmdVel, maxlen=100)
+        fol_prev = fol.publisher(keys.cmd_preview, msg_type=m.CmdVel)
+        assert _retry_until(lambda: fol_prev.put(_cmd(3)), previews, lambda c: c.step == 3) is not None
+        op.publisher(keys.cmd_preview, msg_type=m.CmdVel).put(_cmd(667))  # denied
+        per.publisher(keys.cmd_preview, msg_type=m.CmdVel).put(_cmd(668))  # denied
+        fol_prev.put(_cmd(4))
+        steps = _steps_until(previews, 4)
+        assert 4 in steps and not {667, 668} & steps
 
 
 def test_only_the_robot_side_may_put_scans_and_poses(acl_router):
@@ -175,9 +184,12 @@ def test_a_wrong_password_cannot_join(acl_router, tmp_path):
         assert list(intruder.session.info.routers_zid()) == []
         intruder.publisher(keys.cmd_vel, msg_type=m.CmdVel).put(_cmd(99))
         fol_cmd = fol.publisher(keys.cmd_vel, msg_type=m.CmdVel)
-        fol_cmd.put(_cmd(3))
-        steps = _steps_until(cmds, 3)
-        assert 3 in steps and 99 not in steps
+        # repeated until the subscription has reached the router (a single put could precede it)
+        assert _retry_until(lambda: fol_cmd.put(_cmd(3)), cmds, lambda c: c.step == 3) is not None
+        intruder.publisher(keys.cmd_vel, msg_type=m.CmdVel).put(_cmd(99))
+        fol_cmd.put(_cmd(4))
+        steps = _steps_until(cmds, 4)
+        assert 4 in steps and 99 not in steps
         assert list(intruder.session.info.routers_zid()) == []
 
 

@@ -12,6 +12,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 
+import numpy as np
 import pytest
 
 from common import messages as m
@@ -34,6 +35,7 @@ class Step:
     pose: m.Pose
     scan: m.Scan
     obstacles: m.Obstacles
+    points: m.ObstaclePoints
     areas: m.DynamicAreas
     observed: m.ObservedDelta
     goal: m.Goal
@@ -62,8 +64,10 @@ def recording() -> Recording:
         s = side.sense()
         p = per.update(s.scan, s.pose)
         q = pl.update(s.pose, p.obstacles, p.areas, p.observed)
-        c = fo.update(s.pose, q.path, p.obstacles)
-        steps.append(Step(s.pose, s.scan, p.obstacles, p.areas, p.observed, q.goal, q.path, q.status, c))
+        c = fo.update(s.pose, q.path, p.points)
+        steps.append(
+            Step(s.pose, s.scan, p.obstacles, p.points, p.areas, p.observed, q.goal, q.path, q.status, c)
+        )
         side.advance(c, q.status)
     assert any(len(st.path.points_xy) for st in steps), "the recording must contain a path"
     return Recording(cfg, map_msg(scenario.grid), steps)
@@ -155,12 +159,14 @@ def test_perception_service_matches_the_stage(recording):
         got = _exchange(
             h,
             {"scan": m.Scan, "pose": m.Pose},
-            {"obstacles": m.Obstacles, "dynamic_areas": m.DynamicAreas, "observed": m.ObservedDelta},
-            recording.steps,
+            {"obstacle_points": m.ObstaclePoints, "obstacles": m.Obstacles, "dynamic_areas": m.DynamicAreas,
+             "observed": m.ObservedDelta},
+            _rename(recording.steps),
             garbage_on="scan",
         )
         err = h.finish(proc)
     for st, ans in zip(recording.steps, got, strict=True):
+        assert ans["obstacle_points"] == st.points
         assert ans["obstacles"] == st.obstacles
         assert ans["dynamic_areas"] == st.areas
         assert ans["observed"] == st.observed
@@ -197,7 +203,7 @@ def test_follower_service_matches_the_stage(recording):
         proc = h.spawn("follower")
         got = _exchange(
             h,
-            {"pose": m.Pose, "path": m.Path, "obstacles": m.Obstacles},
+            {"pose": m.Pose, "path": m.Path, "obstacle_points": m.ObstaclePoints},
             {"cmd_vel": m.CmdVel},
             _rename(recording.steps),
         )
@@ -205,6 +211,43 @@ def test_follower_service_matches_the_stage(recording):
     for st, ans in zip(recording.steps, got, strict=True):
         assert ans["cmd_vel"] == st.cmd
     assert any(st.cmd.v_mps > 0 for st in recording.steps)
+
+
+def test_follower_previews_the_command_before_the_path(recording):
+    """Lockstep: pose and points first -> cmd_preview; then the path -> cmd_vel, the stage's command.
+
+    The preview equals the command whenever the step's path leaves the follower's progress standing
+    (not replanned, same points); on the other steps it is undone and the command is still exact."""
+    steps = _rename(recording.steps)
+    with Harness(recording, "t-follower-preview") as h:
+        proc = h.spawn("follower")
+        early = {key: h.node.publisher(getattr(h.keys, key), msg_type=t)
+                 for key, t in (("pose", m.Pose), ("obstacle_points", m.ObstaclePoints))}
+        pub_path = h.node.publisher(h.keys.path, msg_type=m.Path)
+        previews = h.node.queue(h.keys.cmd_preview, m.CmdVel, maxlen=512)
+        cmds = h.node.queue(h.keys.cmd_vel, m.CmdVel, maxlen=512)
+        got = []
+        for st in steps:
+            k = st.pose.step
+            for key, pub in early.items():
+                pub.put(getattr(st, key))
+            preview = previews.wait_for(lambda msg, k=k: msg.step == k, timeout_s=DEADLINE_S)
+            assert preview is not None, f"no preview for step {k}"
+            pub_path.put(st.path)
+            cmd = cmds.wait_for(lambda msg, k=k: msg.step == k, timeout_s=DEADLINE_S)
+            assert cmd is not None, f"no command for step {k}"
+            got.append((st, preview, cmd))
+        h.finish(proc)
+    kept = 0
+    for i, (st, preview, cmd) in enumerate(got):
+        assert cmd == st.cmd
+        prev_pts = got[i - 1][0].path.points_xy if i else None
+        unchanged = i > 0 and not st.path.replanned and np.array_equal(st.path.points_xy, prev_pts)
+        if unchanged:
+            assert preview == cmd
+            kept += 1
+    assert kept >= 5  # the recording has steps that keep the path
+    assert any(st.path.replanned for st, _, _ in got[1:])  # and steps where the preview is undone
 
 
 def test_a_service_without_a_mission_exits_with_one_error_line():
@@ -233,13 +276,14 @@ def test_a_service_without_a_mission_exits_with_one_error_line():
 
 
 class _Renamed:
-    """A recorded step seen under the key names (dynamic_areas, mission_status, cmd_vel)."""
+    """A recorded step seen under the key names (dynamic_areas, mission_status, cmd_vel, obstacle_points)."""
 
     def __init__(self, st: Step) -> None:
         self._st = st
 
     def __getattr__(self, name: str):
-        alias = {"dynamic_areas": "areas", "mission_status": "status", "cmd_vel": "cmd"}
+        alias = {"dynamic_areas": "areas", "mission_status": "status", "cmd_vel": "cmd",
+                 "obstacle_points": "points"}
         return getattr(self._st, alias.get(name, name))
 
 

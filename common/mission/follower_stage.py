@@ -1,4 +1,4 @@
-"""The follower stage (Sec. 7.2.3): pose + path + obstacle returns -> velocity command."""
+"""The follower stage (Sec. 7.2.3): pose + path + obstacle returns (ObstaclePoints) -> velocity command."""
 
 from __future__ import annotations
 
@@ -22,17 +22,38 @@ class FollowerStage:
         self._follower.reset()
         return m.CmdVel(stamp_s=pose_in.stamp_s, step=pose_in.step, v_mps=0.0, w_rps=0.0)
 
-    def update(self, pose_in: m.Pose, path_in: m.Path, obstacles: m.Obstacles) -> m.CmdVel:
-        # a new path (its content, not only the replanned flag: in real-time mode the message that
-        # carried the flag may have been superseded) restarts the follower's progress along it
-        if path_in.replanned or not np.array_equal(path_in.points_xy, self._path_xy):
+    def update(self, pose_in: m.Pose, path_in: m.Path, points: m.ObstaclePoints) -> m.CmdVel:
+        if self.path_changes(path_in):
             self._follower.reset()
             self._path_xy = path_in.points_xy
+        return self._command(pose_in, points)
+
+    def path_changes(self, path_in: m.Path) -> bool:
+        """Whether ``path_in`` restarts the progress along the path: a new path (its content, not
+        only the replanned flag: in real-time mode the message with the flag may have been superseded)."""
+        return bool(path_in.replanned) or not np.array_equal(path_in.points_xy, self._path_xy)
+
+    def preview(self, pose_in: m.Pose, points: m.ObstaclePoints) -> tuple[m.CmdVel, tuple]:
+        """The command `update` gives if the step's path does not change it; and the state before.
+
+        The follower's state moves on as in `update`; `undo` with the returned token goes back (the
+        followers only rebind their attributes, so a shallow copy of them is the whole state).
+        """
+        token = (self._path_xy, dict(vars(self._follower)))
+        return self._command(pose_in, points), token
+
+    def undo(self, token: tuple) -> None:
+        """Back to the state before the `preview` that returned ``token``."""
+        self._path_xy, attrs = token
+        vars(self._follower).clear()
+        vars(self._follower).update(attrs)
+
+    def _command(self, pose_in: m.Pose, points: m.ObstaclePoints) -> m.CmdVel:
         v, w = self._follower.command(
             pose=pose_of(pose_in),
             velocity=(pose_in.v_mps, pose_in.w_rps),
             path_xy=self._path_xy,
-            obstacle_points_xy=obstacles.points_xy,
+            obstacle_points_xy=points.points_xy,
             dt_s=self._dt_s,
         )
         return m.CmdVel(stamp_s=pose_in.stamp_s, step=pose_in.step, v_mps=float(v), w_rps=float(w))

@@ -5,6 +5,7 @@ Wrapped by `services/perception`; called directly by the in-process runner.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +32,7 @@ class PerceptionOutput:
     obstacles: m.Obstacles
     areas: m.DynamicAreas
     observed: m.ObservedDelta
+    points: m.ObstaclePoints  # obstacles.points_xy, known before the rest (`update`'s ``on_points``)
 
 
 class PerceptionStage:
@@ -45,17 +47,30 @@ class PerceptionStage:
         self.tracks: tuple = ()  # the latest tracks (Track), for figures and state snapshots
         self.areas: tuple = ()  # the latest dynamic areas (DynamicArea)
 
-    def update(self, scan_in: m.Scan, pose_in: m.Pose) -> PerceptionOutput:
+    def update(
+        self,
+        scan_in: m.Scan,
+        pose_in: m.Pose,
+        *,
+        on_points: Callable[[m.ObstaclePoints], None] | None = None,
+    ) -> PerceptionOutput:
+        """One step. ``on_points`` gets the free-space returns first, before visibility and tracking
+        (the service publishes them there: the follower needs nothing else from perception)."""
         grid = self._plan.grid
         scan, pose = scan_of(scan_in), pose_of(pose_in)
         stamp, step = scan_in.stamp_s, scan_in.step
 
-        region = visible_region(scan, pose, grid=grid, range_m=self._cfg.visibility_range_m)
-        new_flat = self.observed.update_cells(region)
-
         detections = detect_obstacles(
             scan, pose, grid=grid, d_so_m=self._plan.d_so_m, cfg=self._cfg.detection
         )
+        points_xy = np.ascontiguousarray(detections.points_xy, dtype=np.float64).reshape(-1, 2)
+        points = m.ObstaclePoints(stamp_s=stamp, step=step, points_xy=points_xy)
+        if on_points is not None:
+            on_points(points)
+
+        region = visible_region(scan, pose, grid=grid, range_m=self._cfg.visibility_range_m)
+        new_flat = self.observed.update_cells(region)
+
         tracks = self._tracker.update(detections, stamp_s=stamp, region=region)
         areas = self._areas.update(tracks, region=region)
         if self._areas.forgotten_track_ids:  # memory mode (iii): those trajectories are gone for good
@@ -72,7 +87,7 @@ class PerceptionStage:
             radii_m=np.array([t.radius_m for t in tracks], dtype=np.float64),
             visible=np.array([t.visible for t in tracks], dtype=bool),
             alive=np.array([t.alive for t in tracks], dtype=bool),
-            points_xy=np.ascontiguousarray(detections.points_xy, dtype=np.float64).reshape(-1, 2),
+            points_xy=points_xy,
         )
         areas_msg = m.DynamicAreas(
             stamp_s=stamp,
@@ -93,4 +108,4 @@ class PerceptionStage:
             observed_count=int(self.observed.observed.sum()),
             target_count=int(self.observed.target_count),
         )
-        return PerceptionOutput(obstacles, areas_msg, observed)
+        return PerceptionOutput(obstacles, areas_msg, observed, points)

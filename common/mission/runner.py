@@ -1,8 +1,8 @@
 """The in-process mission runner: the whole method in one process, no Zenoh.
 
 Per control step k (the same order as the distributed lockstep stack):
-simulator -> (pose_k, scan_k) -> perception -> (obstacles_k, areas_k, observed_k) -> planner
--> (goal_k, path_k, status_k) -> follower -> cmd_k -> simulator step.
+simulator -> (pose_k, scan_k) -> perception -> (points_k, obstacles_k, areas_k, observed_k) -> planner
+-> (goal_k, path_k, status_k) -> follower (pose_k, path_k, points_k) -> cmd_k -> simulator step.
 """
 
 from __future__ import annotations
@@ -82,7 +82,7 @@ def run_mission(
         t1 = time.perf_counter()
         pl = planner.update(sensed.pose, per.obstacles, per.areas, per.observed)
         t2 = time.perf_counter()
-        cmd = follower.update(sensed.pose, pl.path, per.obstacles)
+        cmd = follower.update(sensed.pose, pl.path, per.points)
         if pl.path.replanned:
             planning_ms.append(pl.path.planning_ms)
         if observers:

@@ -35,7 +35,25 @@ class TruthMetrics:
     trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)  # (t, x, y, yaw)
 
 
+@dataclass(frozen=True, eq=False)
+class StepPreview:
+    """Step k+1 computed ahead for one command of step k (`SimulationSide.preview`)."""
+
+    step: int  # k: the step whose command this assumes
+    v_mps: float  # the command assumed
+    w_rps: float
+    world: Simulator  # the world at step k+1
+    collision: str | None  # `Simulator.collision` of that world
+    clearance_m: float  # `Simulator.person_clearance_m` of that world
+    sensed: Sensed  # `SimulationSide.sense` of that world
+
+    def matches(self, cmd: m.CmdVel, step: int) -> bool:
+        return step == self.step and cmd.v_mps == self.v_mps and cmd.w_rps == self.w_rps
+
+
 class SimulationSide:
+    _sensed_ahead: Sensed | None = None  # class default: snapshots written before it existed
+
     def __init__(self, setup: MissionSetup) -> None:
         cfg = setup.cfg
         self.setup = setup
@@ -52,6 +70,7 @@ class SimulationSide:
         self.end_reason: str | None = None
         self.collision_with: str | None = None
         self.last_status: m.MissionStatus | None = None
+        self._sensed_ahead: Sensed | None = None  # the next step's sensing, from an adopted preview
         self._record()
 
     @property
@@ -59,25 +78,53 @@ class SimulationSide:
         return self.sim.step_index
 
     def sense(self) -> Sensed:
-        k, t = self.sim.step_index, self.sim.time_s
-        return Sensed(
-            clock=m.Clock(step=k, time_s=t),
-            pose=pose_msg(self.sim.robot_pose, self.sim.robot_velocity, stamp_s=t, step=k),
-            scan=scan_msg(self.sim.scan(), step=k),
+        ahead = self._sensed_ahead
+        if ahead is not None and ahead.pose.step == self.sim.step_index:
+            self._sensed_ahead = None
+            return ahead
+        return _sense(self.sim)
+
+    def preview(self, cmd: m.CmdVel) -> StepPreview:
+        """What `advance` with ``cmd`` (and a running status) then `sense` would give; changes nothing.
+
+        The simulator process computes it from the follower's preview of the command while the
+        planner finishes the step; `advance` uses it when the real command is the same.
+        """
+        ahead = self.sim.preview_step(cmd.v_mps, cmd.w_rps)
+        return StepPreview(
+            step=self.sim.step_index,
+            v_mps=cmd.v_mps,
+            w_rps=cmd.w_rps,
+            world=ahead,
+            collision=ahead.collision(),
+            clearance_m=ahead.person_clearance_m(),
+            sensed=_sense(ahead),
         )
 
-    def advance(self, cmd: m.CmdVel, status: m.MissionStatus) -> str | None:
-        """Apply the command of this step; return the end reason once the mission is over."""
+    def advance(
+        self, cmd: m.CmdVel, status: m.MissionStatus, preview: StepPreview | None = None
+    ) -> str | None:
+        """Apply the command of this step; return the end reason once the mission is over.
+
+        With a ``preview`` of this very step and command, its world is adopted instead of stepping
+        again (the same world, bit for bit); any other preview is ignored.
+        """
         self.last_status = status
         if status.state != "running":
             self.end_reason = status.state
             return self.end_reason
         before = self.sim.robot_pose
-        self.sim.step(cmd.v_mps, cmd.w_rps)
+        use = preview is not None and preview.matches(cmd, self.sim.step_index)
+        if use:
+            self.sim.adopt(preview.world)
+        else:
+            self.sim.step(cmd.v_mps, cmd.w_rps)
         after = self.sim.robot_pose
         self.metrics.path_length_m += math.hypot(after.x_m - before.x_m, after.y_m - before.y_m)
-        self._record()
-        hit = self.sim.collision()
+        self._record(preview.clearance_m if use else None)
+        hit = preview.collision if use else self.sim.collision()
+        if use:
+            self._sensed_ahead = preview.sensed
         if hit is not None:
             self.collision_with = hit
             self.end_reason = "collision"
@@ -85,12 +132,21 @@ class SimulationSide:
             self.end_reason = "timeout"
         return self.end_reason
 
-    def _record(self) -> None:
+    def _record(self, clearance_m: float | None = None) -> None:
         p = self.sim.robot_pose
         self.metrics.trajectory.append((self.sim.time_s, p.x_m, p.y_m, p.yaw_rad))
-        clearance = self.sim.person_clearance_m()
+        clearance = self.sim.person_clearance_m() if clearance_m is None else clearance_m
         if math.isfinite(clearance):
             self.metrics.clearances_m.append(clearance)
 
     def trajectory_array(self) -> np.ndarray:
         return np.asarray(self.metrics.trajectory, dtype=np.float64).reshape(-1, 4)
+
+
+def _sense(sim: Simulator) -> Sensed:
+    k, t = sim.step_index, sim.time_s
+    return Sensed(
+        clock=m.Clock(step=k, time_s=t),
+        pose=pose_msg(sim.robot_pose, sim.robot_velocity, stamp_s=t, step=k),
+        scan=scan_msg(sim.scan(), step=k),
+    )

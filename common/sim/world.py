@@ -147,6 +147,27 @@ class Simulator:
             self._crowd, self._crowd_next = self._crowd_next, None
         self._step += 1
 
+    def preview_step(self, v_cmd_mps: float, w_cmd_rps: float) -> Simulator:
+        """The world one step ahead under (v, w); this one is left as it is.
+
+        The preview shares the static parts (grid, blocked field, laser tables, RNG) and owns the
+        moving ones; `adopt` makes it the current state. Stepping and previewing-then-adopting give
+        the same world bit for bit (the people's step is drawn once, by ``prepare_step``). The
+        simulator process uses it to compute step k+1 while the command of step k is on its way.
+        """
+        self.prepare_step()
+        ahead = object.__new__(Simulator)  # not copy.copy: __getstate__ drops the laser tables
+        ahead.__dict__.update(self.__dict__)
+        ahead._crowd_next = self._crowd_next  # the prepared step, taken by ``ahead.step``
+        ahead.step(v_cmd_mps, w_cmd_rps)
+        return ahead
+
+    def adopt(self, ahead: Simulator) -> None:
+        """Take the state of a ``preview_step`` of this world (the same object stays current)."""
+        if ahead._step != self._step + 1 or ahead._field is not self._field:
+            raise ValueError("adopt takes a preview_step of this world's current step")
+        self.__dict__.update(ahead.__dict__)
+
     def prepare_step(self) -> None:
         """Move the people of the next step now, ahead of ``step``.
 

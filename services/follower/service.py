@@ -1,6 +1,8 @@
 """The follower service: wraps `common.mission.follower_stage.FollowerStage` (Sec. 7.2.3).
 
-Reads pose, path and obstacles of step k; publishes cmd_vel_k. With `--state-dir` (lockstep) it
+Reads pose, path and obstacle points of step k; publishes cmd_vel_k. In lockstep it previews
+the command as soon as pose and points are in (`FollowerStage.preview`, published on cmd_preview
+for the simulator) and sends it when the path of the step leaves it standing. With `--state-dir` (lockstep) it
 logs every step and snapshots its state (services/checkpoint.py) and resumes after a crash; in
 real-time mode its state is only the progress along the newest path, which the next path resets.
 """
@@ -45,14 +47,23 @@ def configure(p: argparse.ArgumentParser) -> None:
 class FollowerState:
     """What the service holds between steps (lockstep): the stage and its recent commands."""
 
-    RECORD: ClassVar[dict[str, type]] = {"pose": m.Pose, "path": m.Path, "obstacles": m.Obstacles}
+    RECORD: ClassVar[dict[str, type]] = {"pose": m.Pose, "path": m.Path, "points": m.ObstaclePoints}
 
     def __init__(self, stage: FollowerStage) -> None:
         self.stage = stage
         self.cache: dict[int, m.CmdVel] = {}
 
-    def step(self, k: int, msgs: dict) -> m.CmdVel:
-        cmd = self.stage.update(msgs["pose"], msgs["path"], msgs["obstacles"])
+    def step(self, k: int, msgs: dict, preview: tuple | None = None) -> m.CmdVel:
+        """The command of step k; a ``preview`` (step, command, undo token) of this step made with
+        the same pose and points stands when the path does not change, else it is undone."""
+        if preview is not None:
+            if preview[0] == k and not self.stage.path_changes(msgs["path"]):
+                cmd = preview[1]  # what update gives: same path, pose and points, same state before
+                self.cache[k] = cmd
+                self.cache.pop(k - CACHE_STEPS, None)
+                return cmd
+            self.stage.undo(preview[2])
+        cmd = self.stage.update(msgs["pose"], msgs["path"], msgs["points"])
         self.cache[k] = cmd
         self.cache.pop(k - CACHE_STEPS, None)
         return cmd
@@ -67,16 +78,18 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     setup, cfg = net.setup, net.setup.cfg
     stage = FollowerStage(setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s)
     pub_cmd = node.publisher(keys.cmd_vel, msg_type=m.CmdVel)
+    pub_preview = None if args.realtime else node.publisher(keys.cmd_preview, msg_type=m.CmdVel)
     if args.realtime:
         pose_rx, path_rx = node.latest(keys.pose, m.Pose), node.latest(keys.path, m.Path)
-        obs_rx = node.latest(keys.obstacles, m.Obstacles)
+        obs_rx = node.latest(keys.obstacle_points, m.ObstaclePoints)
     else:
         joiner = StepJoiner(
             {
                 "pose": node.queue(keys.pose, m.Pose, maxlen=256),
                 "path": node.queue(keys.path, m.Path, maxlen=256),
-                "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
-            }
+                "points": node.queue(keys.obstacle_points, m.ObstaclePoints, maxlen=256),
+            },
+            early=("pose", "points"),  # before the path: the preview of the command
         )
         store = open_store(args, net.mission_id, NAME, setup)
         state, resumed = resume(store, FollowerState(stage), node.log)
@@ -93,11 +106,19 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     rec = open_service_recording(
         args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None
     )
+    preview = None  # (step, command, undo token) of the latest preview
     while not stop.is_set() and end.peek() is None:
         joined = joiner.next(0.25, stop=stop)
         if joined is None:
             continue
         k, msgs = joined.step, joined.msgs
+        if joined.early:  # pose and obstacle points of step k, its path still on the way
+            if preview is not None:
+                state.stage.undo(preview[2])
+            cmd, token = state.stage.preview(msgs["pose"], msgs["points"])
+            preview = (k, cmd, token)
+            pub_preview.put(cmd)
+            continue
         compute_s = None
         if joined.duplicate:
             cmd = state.cache.get(k)
@@ -105,7 +126,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             t0 = time.perf_counter()
             if store is not None:  # write-ahead: the inputs of step k, before they change the state
                 store.log_step(k, pack_messages(msgs))
-            cmd = state.step(k, msgs)
+            cmd = state.step(k, msgs, preview)
+            preview = None
             compute_s = time.perf_counter() - t0
         if cmd is not None:
             pub_cmd.put(cmd)
@@ -121,22 +143,12 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
 
 def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> None:
-    """A command every dt_s from the newest pose, path and obstacles.
+    """A command every dt_s from the newest pose, path and obstacle points.
 
     Watchdog: zero velocity when the pose or the path is stale or the planner is not alive.
     """
     pose_rx, path_rx, obs_rx = inputs
-    empty = m.Obstacles(
-        stamp_s=0.0,
-        step=0,
-        track_ids=np.zeros(0, np.int64),
-        positions_xy=np.zeros((0, 2)),
-        velocities_xy=np.zeros((0, 2)),
-        radii_m=np.zeros(0),
-        visible=np.zeros(0, bool),
-        alive=np.zeros(0, bool),
-        points_xy=np.zeros((0, 2)),
-    )
+    empty = m.ObstaclePoints(stamp_s=0.0, step=0, points_xy=np.zeros((0, 2)))
     next_t = time.monotonic()
     while not stop.is_set() and end.peek() is None:
         pose, path = pose_rx.peek(), path_rx.peek()

@@ -1,6 +1,7 @@
 """The perception service: wraps `common.mission.perception_stage.PerceptionStage`.
 
-Reads scan and pose of step k, publishes obstacles_k, dynamic_areas_k and observed_k. Answers
+Reads scan and pose of step k, publishes obstacle_points_k (first, right after detection: the
+follower's input), then obstacles_k, dynamic_areas_k and observed_k. Answers
 `observed_snapshot` queries (the cells seen so far) for a planner that restarts. With
 `--state-dir` it logs every step and snapshots its state (services/checkpoint.py): killed and
 started again, it resumes where it stopped, tracks and dynamic-area history included.
@@ -50,11 +51,11 @@ class PerceptionState:
         self.restored_cells = 0  # cells the last restored snapshot added
 
     def step(
-        self, k: int, scan: m.Scan, pose: m.Pose, restored: m.ObservedSnapshot | None
+        self, k: int, scan: m.Scan, pose: m.Pose, restored: m.ObservedSnapshot | None, on_points=None
     ) -> PerceptionOutput:
         if restored is not None:
             self.restored_cells = apply_snapshot(self.stage.observed, restored)
-        out = self.stage.update(scan, pose)
+        out = self.stage.update(scan, pose, on_points=on_points)
         self.last.update(stamp_s=out.observed.stamp_s, step=k)
         self.cache[k] = out
         self.cache.pop(k - CACHE_STEPS, None)
@@ -75,6 +76,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     stage = state.stage
     lock = threading.Lock()  # the queryable runs on zenoh's thread, the update on ours
     serve_observed(node, stage.observed, lock, state.last)
+    pub_points = node.publisher(keys.obstacle_points, msg_type=m.ObstaclePoints)
     pub_obs = node.publisher(keys.obstacles, msg_type=m.Obstacles)
     pub_areas = node.publisher(keys.dynamic_areas, msg_type=m.DynamicAreas)
     pub_seen = node.publisher(keys.observed, msg_type=m.ObservedDelta)
@@ -122,14 +124,16 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             if store is not None:  # write-ahead: what enters the state at step k, before it does
                 msgs = {"scan": scan, "pose": pose} | ({"restored": restored} if restored is not None else {})
                 store.log_step(k, pack_messages(msgs))
-            with lock:
-                out = state.step(k, scan, pose, restored)
+            with lock:  # the free-space returns go out first: the follower starts on them
+                out = state.step(k, scan, pose, restored, on_points=pub_points.put)
             compute_s = time.perf_counter() - t0
             if restored is not None and state.restored_cells:
                 n = state.restored_cells
                 node.log(f"restored {n} observed cells from the snapshot of step {restored.step}")
         if out is None:
             continue
+        if joined.duplicate:  # a resent step: its points again too
+            pub_points.put(out.points)
         # obstacles before areas: in real time the planner wakes on the areas and takes the newest
         # obstacles with them. The recording after publishing, off the critical path
         pub_obs.put(out.obstacles)

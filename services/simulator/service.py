@@ -24,7 +24,7 @@ from typing import ClassVar
 from common import messages as m
 from common.errors import UserInputError
 from common.mission.setup import resolve_config, setup_from_grid
-from common.mission.sim_side import SimulationSide
+from common.mission.sim_side import SimulationSide, StepPreview
 from common.mission.summary import build_summary
 from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import StepJoiner
@@ -71,10 +71,12 @@ class SimulatorState:
         self.started_unix_s = time.time()  # when the mission's first step was published
         self.started_step = side.step
 
-    def step(self, cmd: m.CmdVel, status: m.MissionStatus, planning) -> None:
+    def step(
+        self, cmd: m.CmdVel, status: m.MissionStatus, planning, preview: StepPreview | None = None
+    ) -> None:
         for k, ms in planning:
             self.planning_ms[int(k)] = float(ms)
-        self.side.advance(cmd, status)
+        self.side.advance(cmd, status, preview)
 
     def replay(self, k: int, record: dict) -> None:
         msgs = unpack_messages(record, self.RECORD)
@@ -107,7 +109,12 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     cmd_q = node.queue(keys.cmd_vel, m.CmdVel, maxlen=256)
     status_q = node.queue(keys.mission_status, m.MissionStatus, maxlen=256)
     path_q = node.queue(keys.path, m.Path, maxlen=256)
-    joiner = StepJoiner({"cmd": cmd_q, "status": status_q})
+    preview_q = node.queue(keys.cmd_preview, m.CmdVel, maxlen=256)
+    joiner = StepJoiner(
+        {"cmd": cmd_q, "status": status_q, "preview": preview_q},
+        required=("cmd", "status"),
+        early=("preview",),  # the follower's preview of the command: step k+1 is computed meanwhile
+    )
     if resumed is not None:
         resume_joiner(joiner, resumed.last_step)
     newest = None
@@ -185,14 +192,15 @@ class _Steps:
         self.store = store
         self.log = log
 
-    def apply(self, k: int, cmd: m.CmdVel, status: m.MissionStatus, planning: list[tuple[int, float]]):
+    def apply(self, k: int, cmd: m.CmdVel, status: m.MissionStatus, planning: list[tuple[int, float]],
+              preview: StepPreview | None = None):
         t0 = time.perf_counter()
         if self.store is not None:
             record = pack_messages({"cmd": cmd, "status": status}) | {"planning": [list(p) for p in planning]}
             if k == self.state.started_step:
                 record["started_unix_s"] = self.state.started_unix_s
             self.store.log_step(k, record)
-        self.state.step(cmd, status, planning)
+        self.state.step(cmd, status, planning, preview)
         if self.store is not None:
             self.store.step_done(k, time.perf_counter() - t0, lambda: self.state, self.log)
 
@@ -223,8 +231,13 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, steps: _Step
         _log_sensed(log, side, sensed, radius)
         side.sim.prepare_step()  # while the planning side computes step k's command
         waited = 0.0
+        preview = None
         while True:
             joined = joiner.next(args.resend, stop=stop)
+            if joined is not None and joined.early:
+                if joined.step == k:  # the follower's preview of the command: compute step k+1 now
+                    preview = side.preview(joined.msgs["preview"])
+                continue
             if joined is None:
                 if stop.is_set():
                     break
@@ -242,7 +255,7 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, steps: _Step
             side.end_reason = "stopped"
             break
         planning = [(p.step, p.planning_ms) for p in path_q.drain() if p.replanned]
-        steps.apply(k, joined.msgs["cmd"], joined.msgs["status"], planning)
+        steps.apply(k, joined.msgs["cmd"], joined.msgs["status"], planning, preview)
 
 
 def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, stop) -> None:
