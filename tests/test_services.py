@@ -81,6 +81,7 @@ class Harness:
         self.keys = Keys(robot)
         self.endpoint = loopback_endpoint(free_tcp_port())
         self.node = Node("harness", self.keys, ZenohConfig(mode="router", listen=(self.endpoint,)))
+        self.procs: list[subprocess.Popen] = []
 
     def __enter__(self) -> Harness:
         self.node.open()
@@ -91,6 +92,10 @@ class Harness:
         return self
 
     def __exit__(self, *exc) -> None:
+        for proc in self.procs:  # a test that failed midway leaves no service behind
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
         self.node.close()
 
     def spawn(self, service: str) -> subprocess.Popen:
@@ -107,6 +112,7 @@ class Harness:
             str(DEADLINE_S),
         ]
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.procs.append(proc)
         if not self.watch.wait_for(lambda alive: service in alive, timeout_s=DEADLINE_S):
             proc.kill()
             _, err = proc.communicate()
