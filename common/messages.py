@@ -27,7 +27,7 @@ import numpy as np
 
 from common.errors import UserInputError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: Scan carries the robot pose; ObstaclePoints
 
 MAX_MESSAGE_BYTES = 10**8  # a payload larger than this is refused before parsing
 MAX_ARRAY_ELEMENTS = 10**7  # per array, and summed over a list of arrays
@@ -369,6 +369,9 @@ class Scan(Message):
     mount_x_m: float  # laser position x in the robot frame, metres
     mount_y_m: float  # laser position y in the robot frame, metres
     mount_yaw_rad: float  # laser heading in the robot frame, radians
+    robot_x_m: float  # robot pose (map frame) when the sweep was taken: perception needs no other
+    robot_y_m: float  #   pose message, and in real time the pose cannot belong to another sweep
+    robot_yaw_rad: float
 
     def _check(self) -> None:
         super()._check()

@@ -54,7 +54,7 @@ def test_offset_half_fov_scan_round_trips_and_sees_the_half_plane_ahead_of_the_m
     scan = _half_scan(ranges, mount)
 
     decoded = RT.decode_scan(RT.encode_scan(scan), mount=mount)
-    wire = m.decode(m.encode(scan_msg(decoded, step=3)), m.Scan)
+    wire = m.decode(m.encode(scan_msg(decoded, step=3, robot=Pose2D(1.0, 2.0, 0.5))), m.Scan)
     back = scan_of(wire)
     assert back.stamp_s == pytest.approx(12.5)
     assert back.mount == mount

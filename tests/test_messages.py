@@ -85,7 +85,8 @@ def scans(draw):
     lo = draw(st.floats(min_value=0.0, max_value=1e6))
     hi = lo + draw(st.floats(min_value=1e-3, max_value=1e6))
     return m.Scan(
-        draw(FIN), draw(STEP), draw(FIN), draw(FIN), lo, hi, draw(RANGES), draw(FIN), draw(FIN), draw(FIN)
+        draw(FIN), draw(STEP), draw(FIN), draw(FIN), lo, hi, draw(RANGES), draw(FIN), draw(FIN), draw(FIN),
+        draw(FIN), draw(FIN), draw(FIN),
     )
 
 
@@ -122,7 +123,7 @@ def pose(**kw):
 
 def scan():
     return m.Scan(0.0, 0, -math.pi, 0.5, 0.05, 30.0, np.array([1.0, np.inf, np.nan, 2.0], np.float32),
-                  0.1, 0.0, 0.0)
+                  0.1, 0.0, 0.0, 1.0, 2.0, 0.5)
 
 
 def tamper(msg, **changes):
@@ -175,7 +176,7 @@ def test_round_trip_is_bit_exact(msg_type, data):
 def test_known_answer_pose_wire_layout():
     wire = m.encode(pose())
     raw = msgpack.unpackb(wire)
-    assert raw == {"v": 1, "type": "Pose", "stamp_s": 1.5, "step": 3, "x_m": 0.1, "y_m": -2.0,
+    assert raw == {"v": 2, "type": "Pose", "stamp_s": 1.5, "step": 3, "x_m": 0.1, "y_m": -2.0,
                    "yaw_rad": 0.5, "v_mps": 0.25, "w_rps": -1.0}
     assert b"\xcb" + struct.pack(">d", 0.1) in wire  # float64 on the wire, not float32
 
@@ -194,8 +195,8 @@ def test_equality_is_bitwise():
     assert pose() == pose()
     assert m.Clock(1, 0.0) != m.CmdVel(0.0, 1, 0.0, 0.0)
     a = np.array([np.nan], np.float32)
-    s1 = m.Scan(0.0, 0, 0.0, 0.1, 0.0, 1.0, a, 0.0, 0.0, 0.0)
-    assert s1 == m.Scan(0.0, 0, 0.0, 0.1, 0.0, 1.0, a.copy(), 0.0, 0.0, 0.0)
+    s1 = m.Scan(0.0, 0, 0.0, 0.1, 0.0, 1.0, a, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert s1 == m.Scan(0.0, 0, 0.0, 0.1, 0.0, 1.0, a.copy(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         s1.step = 2  # type: ignore[misc]
 
@@ -279,10 +280,11 @@ def test_replacing_any_field_with_a_wrong_value_is_rejected(msg, data):
     rejects(tamper(msg, **{name: data.draw(wrong)}), type(msg))  # None deletes the field
 
 
-@pytest.mark.parametrize("version", [0, 2, "1", 1.0, True, None])
+@pytest.mark.parametrize("version", [0, 1, 3, "2", 2.0, True, None])
 def test_wrong_or_missing_version_is_rejected(version):
+    assert m.SCHEMA_VERSION == 2
     err = rejects(tamper(pose(), v=version), m.Pose, "schema version")
-    assert "expected 1" in err
+    assert "expected 2" in err
 
 
 def test_wrong_type_tag_missing_and_extra_fields_are_rejected():
@@ -384,7 +386,7 @@ def test_cross_field_rules_are_enforced():
     with pytest.raises(m.MessageError, match="packed bytes"):
         m.ObservedSnapshot(0.0, 0, (4, 4), np.zeros(1, np.uint8), np.zeros(2, np.uint8))
     with pytest.raises(m.MessageError, match="0 <= min < max"):
-        m.Scan(0.0, 0, 0.0, 0.1, 5.0, 1.0, np.zeros(3, np.float32), 0.0, 0.0, 0.0)
+        m.Scan(0.0, 0, 0.0, 0.1, 5.0, 1.0, np.zeros(3, np.float32), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(m.MessageError, match="step must be non-negative"):
         m.Clock(-1, 0.0)
     with pytest.raises(m.MessageError, match="JSON"):

@@ -53,7 +53,7 @@ def _keys_of(keys: Keys) -> dict[str, type[m.Message]]:
 # what each service subscribes to in lockstep (its stderr must report refusals there); a garbage
 # map / mission_config reply is refused only when it comes before the real one, so not asserted
 READS = {
-    "perception": ("scan", "pose", "sim_status"),
+    "perception": ("scan", "sim_status"),
     "planner": ("pose", "obstacles", "dynamic_areas", "observed", "sim_status"),
     "follower": ("pose", "path", "obstacle_points", "sim_status"),
     "simulator": ("cmd_vel", "cmd_preview", "mission_status", "path"),
@@ -85,16 +85,17 @@ def garbage_payloads(key: str, msg_type: type[m.Message], rng: np.random.Generat
         rng.bytes(int(rng.integers(0, 64))),  # random bytes (also empty)
         rng.bytes(20_000),  # a large random payload
         msgpack.packb([1, 2, 3]),  # msgpack, but not a map
-        msgpack.packb({"v": 1, "type": name}),  # the right tag, no fields
+        msgpack.packb({"v": m.SCHEMA_VERSION, "type": name}),  # the right tag, no fields
         m.encode(other),  # a valid message of another type
-        msgpack.packb({"v": 2, "type": name}),  # a future schema version
-        msgpack.packb({"v": 1, "type": name, "stamp_s": math.nan, "step": 1}),  # NaN, fields missing
-        msgpack.packb({"v": 1, "type": name, "positions_xy": huge_array}, use_bin_type=True),  # huge shape
+        msgpack.packb({"v": m.SCHEMA_VERSION + 1, "type": name}),  # a future schema version
+        msgpack.packb({"v": m.SCHEMA_VERSION, "type": name, "stamp_s": math.nan, "step": 1}),  # NaN, missing
+        msgpack.packb({"v": m.SCHEMA_VERSION, "type": name, "positions_xy": huge_array},
+                      use_bin_type=True),  # huge shape
         b"\xdd\xff\xff\xff\xff",  # a msgpack array header declaring 4 G items
         b"\xc6\x7f\xff\xff\xff",  # a msgpack bin header declaring 2 GB
     ]
     if right is not None:
-        out.append(_with_version(right, 2))  # a perfect message of the right type, schema v2
+        out.append(_with_version(right, m.SCHEMA_VERSION + 1))  # a perfect message, a future schema
         field = {m.CmdVel: "v_mps", m.MissionStatus: "monitored_ratio", m.Pose: "x_m"}[msg_type]
         out.append(_with_nan(right, field))  # a perfect message with one NaN
     return out

@@ -97,8 +97,8 @@ def _step(states: dict, stores: dict) -> tuple[int, tuple]:
     sim = states["simulator"]
     s = sim.side.sense()
     k = s.pose.step
-    stores["perception"].log_step(k, pack_messages({"scan": s.scan, "pose": s.pose}))
-    p = states["perception"].step(k, s.scan, s.pose, None)
+    stores["perception"].log_step(k, pack_messages({"scan": s.scan}))
+    p = states["perception"].step(k, s.scan, None)
     pm = {"pose": s.pose, "obstacles": p.obstacles, "areas": p.areas, "observed": p.observed}
     stores["planner"].log_step(k, pack_messages(pm))
     q = states["planner"].step(k, pm, None)

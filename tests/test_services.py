@@ -62,7 +62,7 @@ def recording() -> Recording:
     steps = []
     for _ in range(STEPS):
         s = side.sense()
-        p = per.update(s.scan, s.pose)
+        p = per.update(s.scan)
         q = pl.update(s.pose, p.obstacles, p.areas, p.observed)
         c = fo.update(s.pose, q.path, p.points)
         steps.append(

@@ -104,7 +104,7 @@ def test_follower_preview_stands_for_an_unchanged_path_and_undo_restores(setup, 
     kept = undone = 0
     for _ in range(120):
         s = side.sense()
-        p = per.update(s.scan, s.pose)
+        p = per.update(s.scan)
         q = pl.update(s.pose, p.obstacles, p.areas, p.observed)
         c_plain = plain.update(s.pose, q.path, p.points)
         preview, token = ahead.preview(s.pose, p.points)

@@ -31,7 +31,13 @@ def scan_of(msg: m.Scan) -> LaserScan:
     )
 
 
-def scan_msg(scan: LaserScan, *, step: int) -> m.Scan:
+def scan_pose_of(msg: m.Scan) -> Pose2D:
+    """The robot pose (map frame) the sweep was taken from."""
+    return Pose2D(msg.robot_x_m, msg.robot_y_m, msg.robot_yaw_rad)
+
+
+def scan_msg(scan: LaserScan, *, step: int, robot: Pose2D) -> m.Scan:
+    """The wire scan of ``scan``, taken with the robot at ``robot`` (map frame)."""
     return m.Scan(
         stamp_s=float(scan.stamp_s),
         step=int(step),
@@ -43,6 +49,9 @@ def scan_msg(scan: LaserScan, *, step: int) -> m.Scan:
         mount_x_m=float(scan.mount.x_m),
         mount_y_m=float(scan.mount.y_m),
         mount_yaw_rad=float(scan.mount.yaw_rad),
+        robot_x_m=float(robot.x_m),
+        robot_y_m=float(robot.y_m),
+        robot_yaw_rad=float(robot.yaw_rad),
     )
 
 

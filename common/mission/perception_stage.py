@@ -1,4 +1,4 @@
-"""The perception stage (Sec. 7.2.1, Alg. 3): scan + pose -> obstacles, dynamic areas, observed cells.
+"""The perception stage (Sec. 7.2.1, Alg. 3): scan (with its pose) -> obstacles, areas, observed cells.
 
 Wrapped by `services/perception`; called directly by the in-process runner.
 """
@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common import messages as m
-from common.mission.convert import pose_of, scan_of
+from common.mission.convert import scan_of, scan_pose_of
 from common.offline.plan import OfflinePlan
 from common.perception.detection import DetectionConfig, detect_obstacles
 from common.perception.dynamic_areas import DynamicAreaBuilder, DynamicAreaConfig
@@ -48,16 +48,13 @@ class PerceptionStage:
         self.areas: tuple = ()  # the latest dynamic areas (DynamicArea)
 
     def update(
-        self,
-        scan_in: m.Scan,
-        pose_in: m.Pose,
-        *,
-        on_points: Callable[[m.ObstaclePoints], None] | None = None,
+        self, scan_in: m.Scan, *, on_points: Callable[[m.ObstaclePoints], None] | None = None
     ) -> PerceptionOutput:
-        """One step. ``on_points`` gets the free-space returns first, before visibility and tracking
-        (the service publishes them there: the follower needs nothing else from perception)."""
+        """One step, from the scan and the robot pose it carries. ``on_points`` gets the free-space
+        returns first, before visibility and tracking (the service publishes them there: the
+        follower needs nothing else from perception)."""
         grid = self._plan.grid
-        scan, pose = scan_of(scan_in), pose_of(pose_in)
+        scan, pose = scan_of(scan_in), scan_pose_of(scan_in)
         stamp, step = scan_in.stamp_s, scan_in.step
 
         detections = detect_obstacles(

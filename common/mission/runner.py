@@ -1,7 +1,8 @@
 """The in-process mission runner: the whole method in one process, no Zenoh.
 
 Per control step k (the same order as the distributed lockstep stack):
-simulator -> (pose_k, scan_k) -> perception -> (points_k, obstacles_k, areas_k, observed_k) -> planner
+simulator -> (scan_k carrying its pose, pose_k) -> perception (scan_k)
+-> (points_k, obstacles_k, areas_k, observed_k) -> planner (pose_k, obstacles_k, areas_k, observed_k)
 -> (goal_k, path_k, status_k) -> follower (pose_k, path_k, points_k) -> cmd_k -> simulator step.
 """
 
@@ -78,7 +79,7 @@ def run_mission(
     while side.end_reason is None:
         sensed = side.sense()
         t0 = time.perf_counter()
-        per = perception.update(sensed.scan, sensed.pose)
+        per = perception.update(sensed.scan)
         t1 = time.perf_counter()
         pl = planner.update(sensed.pose, per.obstacles, per.areas, per.observed)
         t2 = time.perf_counter()

@@ -148,5 +148,5 @@ def _sense(sim: Simulator) -> Sensed:
     return Sensed(
         clock=m.Clock(step=k, time_s=t),
         pose=pose_msg(sim.robot_pose, sim.robot_velocity, stamp_s=t, step=k),
-        scan=scan_msg(sim.scan(), step=k),
+        scan=scan_msg(sim.scan(), step=k, robot=sim.robot_pose),
     )

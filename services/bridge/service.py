@@ -505,10 +505,10 @@ def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission
         t_last = scan.stamp_s
         vel = st.velocity if st.velocity is not None else (0.0, 0.0)
         p_msg = pose_msg(st.pose, vel, stamp_s=st.stamp_s, step=k)
-        s_msg = scan_msg(scan, step=k)
-        pub_clock.put(m.Clock(step=k, time_s=float(scan.stamp_s)))
+        s_msg = scan_msg(scan, step=k, robot=st.pose)  # the pose at the scan's stamp
+        pub_scan.put(s_msg)  # first: perception's only input (it carries the pose)
         pub_pose.put(p_msg)
-        pub_scan.put(s_msg)
+        pub_clock.put(m.Clock(step=k, time_s=float(scan.stamp_s)))
         trajectory.append((st.stamp_s, st.pose.x_m, st.pose.y_m, st.pose.yaw_rad))
         if log is not None:
             log.set_time(k, scan.stamp_s)

@@ -1,7 +1,8 @@
 """The perception service: wraps `common.mission.perception_stage.PerceptionStage`.
 
-Reads scan and pose of step k, publishes obstacle_points_k (first, right after detection: the
-follower's input), then obstacles_k, dynamic_areas_k and observed_k. Answers
+Reads the scan of step k (it carries the robot pose it was taken from); publishes
+obstacle_points_k first (right after detection: the follower's input), then obstacles_k,
+dynamic_areas_k and observed_k. Answers
 `observed_snapshot` queries (the cells seen so far) for a planner that restarts. With
 `--state-dir` it logs every step and snapshots its state (services/checkpoint.py): killed and
 started again, it resumes where it stopped, tracks and dynamic-area history included.
@@ -42,7 +43,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 class PerceptionState:
     """What the service holds between steps: the stage, its recent outputs, the last step."""
 
-    RECORD: ClassVar[dict[str, type]] = {"scan": m.Scan, "pose": m.Pose, "restored": m.ObservedSnapshot}
+    RECORD: ClassVar[dict[str, type]] = {"scan": m.Scan, "restored": m.ObservedSnapshot}
 
     def __init__(self, stage: PerceptionStage) -> None:
         self.stage = stage
@@ -51,11 +52,11 @@ class PerceptionState:
         self.restored_cells = 0  # cells the last restored snapshot added
 
     def step(
-        self, k: int, scan: m.Scan, pose: m.Pose, restored: m.ObservedSnapshot | None, on_points=None
+        self, k: int, scan: m.Scan, restored: m.ObservedSnapshot | None, on_points=None
     ) -> PerceptionOutput:
         if restored is not None:
             self.restored_cells = apply_snapshot(self.stage.observed, restored)
-        out = self.stage.update(scan, pose, on_points=on_points)
+        out = self.stage.update(scan, on_points=on_points)
         self.last.update(stamp_s=out.observed.stamp_s, step=k)
         self.cache[k] = out
         self.cache.pop(k - CACHE_STEPS, None)
@@ -63,7 +64,7 @@ class PerceptionState:
 
     def replay(self, k: int, record: dict) -> None:
         msgs = unpack_messages(record, self.RECORD)
-        self.step(k, msgs["scan"], msgs["pose"], msgs.get("restored"))
+        self.step(k, msgs["scan"], msgs.get("restored"))
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
@@ -80,17 +81,10 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     pub_obs = node.publisher(keys.obstacles, msg_type=m.Obstacles)
     pub_areas = node.publisher(keys.dynamic_areas, msg_type=m.DynamicAreas)
     pub_seen = node.publisher(keys.observed, msg_type=m.ObservedDelta)
-    if args.realtime:
-        inputs = NewestInputs(
-            {"scan": node.latest(keys.scan, m.Scan), "pose": node.latest(keys.pose, m.Pose)}, trigger="scan"
-        )
+    if args.realtime:  # the newest scan: it carries the pose it was taken from
+        inputs = NewestInputs({"scan": node.latest(keys.scan, m.Scan)}, trigger="scan")
     else:
-        inputs = StepJoiner(
-            {
-                "scan": node.queue(keys.scan, m.Scan, maxlen=256),
-                "pose": node.queue(keys.pose, m.Pose, maxlen=256),
-            }
-        )
+        inputs = StepJoiner({"scan": node.queue(keys.scan, m.Scan, maxlen=256)})
         if resumed is not None:
             resume_joiner(inputs, resumed.last_step)
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
@@ -115,17 +109,17 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         if joined.duplicate:
             out = state.cache.get(k)
         else:
-            scan, pose = joined.msgs["scan"], joined.msgs["pose"]
+            scan = joined.msgs["scan"]
             restored = None
             if ask_peers:  # on the first step: every peer's queryable is declared by then
                 ask_peers = False
                 restored = fetch_snapshot(node, stage.observed.target.shape, timeout_s=1.0)
             t0 = time.perf_counter()
             if store is not None:  # write-ahead: what enters the state at step k, before it does
-                msgs = {"scan": scan, "pose": pose} | ({"restored": restored} if restored is not None else {})
+                msgs = {"scan": scan} | ({"restored": restored} if restored is not None else {})
                 store.log_step(k, pack_messages(msgs))
             with lock:  # the free-space returns go out first: the follower starts on them
-                out = state.step(k, scan, pose, restored, on_points=pub_points.put)
+                out = state.step(k, scan, restored, on_points=pub_points.put)
             compute_s = time.perf_counter() - t0
             if restored is not None and state.restored_cells:
                 n = state.restored_cells

@@ -295,9 +295,9 @@ def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, 
 
 
 def _publish(pub_clock, pub_pose, pub_scan, sensed) -> None:
+    pub_scan.put(sensed.scan)  # first: perception's only input (it carries the pose)
+    pub_pose.put(sensed.pose)
     pub_clock.put(sensed.clock)
-    pub_pose.put(sensed.pose)  # before the scan: in real time perception wakes on the scan
-    pub_scan.put(sensed.scan)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
