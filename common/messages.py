@@ -27,7 +27,7 @@ import numpy as np
 
 from common.errors import UserInputError
 
-SCHEMA_VERSION = 2  # 2: Scan carries the robot pose; ObstaclePoints
+SCHEMA_VERSION = 2  # 2: Scan carries the robot pose; ObstaclePoints; MissionStatus planning time
 
 MAX_MESSAGE_BYTES = 10**8  # a payload larger than this is refused before parsing
 MAX_ARRAY_ELEMENTS = 10**7  # per array, and summed over a list of arrays
@@ -532,9 +532,13 @@ class MissionStatus(Message):
     state: str  # one of MISSION_STATES
     monitored_ratio: float  # observed target cells / target cells, in [0, 1]
     detail: str  # one human-readable sentence (may be empty)
+    replanned: bool = False  # the planner replanned on this step
+    planning_ms: float = 0.0  # how long that took (0 when it did not), ms
 
     def _check(self) -> None:
         super()._check()
+        if self.planning_ms < 0.0:
+            raise _fail(f"MissionStatus.planning_ms must be non-negative, got {self.planning_ms}")
         if self.state not in MISSION_STATES:
             raise _fail(f"MissionStatus.state must be one of {sorted(MISSION_STATES)}, got {self.state!r}")
         if not 0.0 <= self.monitored_ratio <= 1.0:

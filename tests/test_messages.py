@@ -106,7 +106,7 @@ STRATEGIES = {
     m.CmdVel: st.builds(m.CmdVel, FIN, STEP, FIN, FIN),
     m.MissionStatus: st.builds(
         m.MissionStatus, FIN, STEP, st.sampled_from(sorted(m.MISSION_STATES)),
-        st.floats(min_value=0.0, max_value=1.0), TEXT,
+        st.floats(min_value=0.0, max_value=1.0), TEXT, st.booleans(), NONNEG,
     ),
     m.MapMsg: maps(),
     m.MissionConfigMsg: st.builds(

@@ -47,6 +47,7 @@ def test_mada_up_in_real_time_makes_progress(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["end_reason"] == "timeout"
     assert summary["path_length_m"] > 0.5  # the robot followed paths planned in real time
+    assert summary["planning_ms"]["count"] >= 3  # each replanning status reached the simulator
     assert summary["monitored_ratio"] > 0.03  # the start room alone is ~4 % of `small`: it saw more
     assert not summary["collided"]
 

@@ -56,7 +56,7 @@ READS = {
     "perception": ("scan", "sim_status"),
     "planner": ("pose", "obstacles", "dynamic_areas", "observed", "sim_status"),
     "follower": ("pose", "path", "obstacle_points", "sim_status"),
-    "simulator": ("cmd_vel", "cmd_preview", "mission_status", "path"),
+    "simulator": ("cmd_vel", "cmd_preview", "mission_status"),
 }
 
 

@@ -46,6 +46,8 @@ def test_distributed_and_in_process_runs_agree(runs):
     a = json.loads((runs["up"] / "summary.json").read_text())
     b = json.loads((runs["mission"] / "summary.json").read_text())
     assert comparable(a) == comparable(b)
+    # the same replans (their times differ): the simulator takes them from the planner's status
+    assert a["planning_ms"]["count"] == b["planning_ms"]["count"] > 5
     assert a["steps"] == 300 and a["path_length_m"] > 1.0  # the robot really moved
     ta = np.loadtxt(runs["up"] / "trajectory.csv", delimiter=",", skiprows=1)
     tb = np.loadtxt(runs["mission"] / "trajectory.csv", delimiter=",", skiprows=1)

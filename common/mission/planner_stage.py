@@ -149,6 +149,8 @@ class PlannerStage:
             state=self._state,
             monitored_ratio=float(self.observed.monitored_ratio),
             detail=f"goal={goal.reason if goal else 'none'} blocked={goal.blocked_cells if goal else 0}",
+            replanned=replanned,
+            planning_ms=float(planning_ms),
         )
         return PlannerOutput(goal_msg, path_msg, status, discarded)
 

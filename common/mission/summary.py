@@ -1,7 +1,7 @@
 """The mission summary (metrics of Sec. 8.1.4) written as `summary.json`.
 
 Built the same way by the in-process runner and by `mada up`, from the simulator's truth
-metrics, the planner's last status and the planning times reported on the path messages.
+metrics, the planner's last status and the planning times reported on its status messages.
 """
 
 from __future__ import annotations

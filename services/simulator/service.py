@@ -67,7 +67,7 @@ class SimulatorState:
 
     def __init__(self, side: SimulationSide) -> None:
         self.side = side
-        self.planning_ms: dict[int, float] = {}  # per replanned step (a resent path counts once)
+        self.planning_ms: dict[int, float] = {}  # per replanned step (a resent status counts once)
         self.started_unix_s = time.time()  # when the mission's first step was published
         self.started_step = side.step
 
@@ -106,24 +106,25 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     pub_pose = node.publisher(keys.pose, msg_type=m.Pose)
     pub_scan = node.publisher(keys.scan, msg_type=m.Scan)
     pub_end = node.publisher(keys.sim_status, msg_type=m.MissionStatus, history=1)
-    cmd_q = node.queue(keys.cmd_vel, m.CmdVel, maxlen=256)
     status_q = node.queue(keys.mission_status, m.MissionStatus, maxlen=256)
-    path_q = node.queue(keys.path, m.Path, maxlen=256)
-    preview_q = node.queue(keys.cmd_preview, m.CmdVel, maxlen=256)
-    joiner = StepJoiner(
-        {"cmd": cmd_q, "status": status_q, "preview": preview_q},
-        required=("cmd", "status"),
-        early=("preview",),  # the follower's preview of the command: step k+1 is computed meanwhile
-    )
-    if resumed is not None:
-        resume_joiner(joiner, resumed.last_step)
-    newest = None
+    joiner = newest = None
     if args.realtime:
         newest = (
             node.latest(keys.cmd_vel, m.CmdVel),
-            node.latest(keys.mission_status, m.MissionStatus),
-            node.latest(keys.path, m.Path),
+            status_q,  # every status: the newest ends the mission, each replanning one has its time
         )
+    else:
+        joiner = StepJoiner(
+            {
+                "cmd": node.queue(keys.cmd_vel, m.CmdVel, maxlen=256),
+                "status": status_q,
+                "preview": node.queue(keys.cmd_preview, m.CmdVel, maxlen=256),
+            },
+            required=("cmd", "status"),
+            early=("preview",),  # the follower's preview of the command: step k+1 is computed meanwhile
+        )
+        if resumed is not None:
+            resume_joiner(joiner, resumed.last_step)
 
     log = None
     rec = open_service_recording(
@@ -153,7 +154,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     if args.realtime:
         _run_realtime(args, side, newest, (pub_clock, pub_pose, pub_scan), steps, log, stop)
     else:
-        _run_lockstep(args, side, (pub_clock, pub_pose, pub_scan), joiner, path_q, steps, log, watch, stop)
+        _run_lockstep(args, side, (pub_clock, pub_pose, pub_scan), joiner, steps, log, watch, stop)
 
     summary = build_summary(
         side,
@@ -217,7 +218,7 @@ def _log_sensed(log, side: SimulationSide, sensed, robot_radius_m: float) -> Non
     log.log_clearance(side.sim.person_clearance_m())
 
 
-def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, steps: _Steps, log, watch, stop) -> None:
+def _run_lockstep(args, side: SimulationSide, pubs, joiner, steps: _Steps, log, watch, stop) -> None:
     """Step k+1 starts only once the command and the status of step k have arrived."""
     pub_clock, pub_pose, pub_scan = pubs
     radius = side.setup.cfg.robot.radius_m
@@ -254,18 +255,19 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, path_q, steps: _Step
         if joined is None:
             side.end_reason = "stopped"
             break
-        planning = [(p.step, p.planning_ms) for p in path_q.drain() if p.replanned]
-        steps.apply(k, joined.msgs["cmd"], joined.msgs["status"], planning, preview)
+        status = joined.msgs["status"]
+        planning = [(status.step, status.planning_ms)] if status.replanned else []
+        steps.apply(k, joined.msgs["cmd"], status, planning, preview)
 
 
 def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, stop) -> None:
     """The world runs at wall-clock speed on the newest command; no command for a while = stop."""
     pub_clock, pub_pose, pub_scan = pubs
-    cmd_rx, status_rx, path_rx = newest
+    cmd_rx, status_q = newest
     dt = side.setup.cfg.dt_s
     radius = side.setup.cfg.robot.radius_m
     next_t = time.monotonic()
-    seen_paths = 0
+    status = None
     while side.end_reason is None:
         if stop.is_set():
             side.end_reason = "stopped"
@@ -278,19 +280,17 @@ def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, 
         cmd = cmd_rx.peek()
         if cmd is None or cmd_rx.age_s() > args.cmd_timeout:  # watchdog: commands stopped
             cmd = m.CmdVel(stamp_s=sensed.pose.stamp_s, step=sensed.pose.step, v_mps=0.0, w_rps=0.0)
-        status = status_rx.peek() or m.MissionStatus(
-            stamp_s=sensed.pose.stamp_s,
-            step=sensed.pose.step,
-            state="running",
-            monitored_ratio=0.0,
-            detail="",
-        )
-        path = path_rx.peek()
-        planning = []
-        if path is not None and path_rx.received != seen_paths:
-            seen_paths = path_rx.received
-            if path.replanned:
-                planning.append((path.step, path.planning_ms))
+        arrived = status_q.drain()
+        planning = [(s.step, s.planning_ms) for s in arrived if s.replanned]
+        status = arrived[-1] if arrived else status
+        if status is None:
+            status = m.MissionStatus(
+                stamp_s=sensed.pose.stamp_s,
+                step=sensed.pose.step,
+                state="running",
+                monitored_ratio=0.0,
+                detail="",
+            )
         steps.apply(sensed.pose.step, cmd, status, planning)
 
 
