@@ -11,6 +11,7 @@ Every wait is a condition with a deadline (the simulator's clock, liveliness tok
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -107,7 +108,8 @@ def _step(states: dict, stores: dict) -> tuple[int, tuple]:
     c = states["follower"].step(k, fm)
     stores["simulator"].log_step(k, pack_messages({"cmd": c, "status": q.status}) | {"planning": []})
     sim.step(c, q.status, [])
-    return k, (p.obstacles, p.areas, p.observed, q.goal, q.status, q.path.points_xy.tobytes(), c)
+    untimed = dataclasses.replace(q.status, planning_ms=0.0)  # the planning time is a measurement
+    return k, (p.obstacles, p.areas, p.observed, q.goal, untimed, q.path.points_xy.tobytes(), c)
 
 
 @pytest.mark.parametrize("strategy,follower", [("mada", "paper"), ("greedy", "dwa")])

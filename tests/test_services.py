@@ -8,6 +8,7 @@ conditions with deadlines (queue.wait_for), never sleeps.
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -198,7 +199,10 @@ def test_planner_service_matches_the_stage(recording):
         h.finish(proc)
     for st, ans in zip(recording.steps, got, strict=True):
         assert ans["goal"] == st.goal
-        assert ans["mission_status"] == st.status
+        # the planning time is a measurement; the rest of the status must agree
+        assert dataclasses.replace(ans["mission_status"], planning_ms=0.0) == dataclasses.replace(
+            st.status, planning_ms=0.0
+        )
         path = ans["path"]
         assert path.replanned == st.path.replanned
         assert path.points_xy.tobytes() == st.path.points_xy.tobytes()
