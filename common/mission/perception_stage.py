@@ -102,7 +102,7 @@ class PerceptionStage:
             step=step,
             cells_flat=new_flat,
             discarded_flat=np.zeros(0, dtype=np.int64),
-            observed_count=int(self.observed.observed.sum()),
+            observed_count=int(self.observed.observed_count),  # kept by the map: no grid sum
             target_count=int(self.observed.target_count),
         )
         return PerceptionOutput(obstacles, areas_msg, observed, points)

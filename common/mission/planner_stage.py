@@ -19,6 +19,7 @@ import numpy as np
 
 from common import messages as m
 from common.errors import PlanningError
+from common.geometry import Pose2D
 from common.mission.config import MissionConfig
 from common.mission.convert import area_views, pose_of, visible_obstacles
 from common.offline.plan import OfflinePlan
@@ -92,21 +93,23 @@ class PlannerStage:
         dense_ids = {a.area_id for a in areas if a.dense}
         new_dense = bool(dense_ids - self._dense_ids)
         self._dense_ids = dense_ids
-        obs_xy, obs_r = visible_obstacles(obstacles)
-        view = WorldView(
-            stamp_s=now,
-            step=step,
-            robot=pose_of(pose_in),
-            areas=areas,
-            obstacles_xy=obs_xy,
-            obstacle_radii_m=obs_r,
-            remaining=self.observed.remaining,
-        )
+        robot = pose_of(pose_in)
 
         discarded = np.zeros(0, dtype=np.int64)
         replanned = False
         due = now - self._last_plan_s >= self._cfg.replan_period_s - 1e-9
         if self._state == "running" and (due or new_dense or len(self._path_xy) == 0):
+            # the world view only when planning: `remaining` is a copy of the whole grid
+            obs_xy, obs_r = visible_obstacles(obstacles)
+            view = WorldView(
+                stamp_s=now,
+                step=step,
+                robot=robot,
+                areas=areas,
+                obstacles_xy=obs_xy,
+                obstacle_radii_m=obs_r,
+                remaining=self.observed.remaining,
+            )
             speed = self._strategy.velocity_map(view)
             # a new dense area forces a new goal only when it cuts the current way (Sec. 7.2):
             # re-selecting on every new area makes the robot dither between equal branches
@@ -120,7 +123,7 @@ class PlannerStage:
             self._last_plan_s = now
             replanned = True
             self._update_end_state(decision, now)
-        self._track_progress(now, view)
+        self._track_progress(now, robot)
 
         planning_ms = (time.perf_counter() - t0) * 1e3 if replanned else 0.0
         goal = self._goal
@@ -209,10 +212,10 @@ class PlannerStage:
         else:
             self._blocked_since_s = None
 
-    def _track_progress(self, now: float, view: WorldView) -> None:
+    def _track_progress(self, now: float, robot: Pose2D) -> None:
         """Stuck: neither moved 0.3 m nor saw a new cell for `stuck_window_s` while a goal exists."""
         count = int(self.observed.observed_count)
-        self._progress.append((now, view.robot.x_m, view.robot.y_m, count))
+        self._progress.append((now, robot.x_m, robot.y_m, count))
         window = self._cfg.stuck_window_s
         while len(self._progress) > 1 and now - self._progress[1][0] >= window:
             self._progress.popleft()
@@ -222,7 +225,7 @@ class PlannerStage:
             self._state == "running"
             and not waiting
             and now - t_old >= window
-            and np.hypot(view.robot.x_m - x_old, view.robot.y_m - y_old) < 0.3
+            and np.hypot(robot.x_m - x_old, robot.y_m - y_old) < 0.3
             and count == c_old
         ):
             self._state = "stuck"
