@@ -2,9 +2,10 @@
 
 Reads pose, path and obstacle points of step k; publishes cmd_vel_k. In lockstep it previews
 the command as soon as pose and points are in (`FollowerStage.preview`, published on cmd_preview
-for the simulator) and sends it when the path of the step leaves it standing. With `--state-dir` (lockstep) it
-logs every step and snapshots its state (services/checkpoint.py) and resumes after a crash; in
-real-time mode its state is only the progress along the newest path, which the next path resets.
+for the simulator) and sends it when the path of the step leaves it standing. With `--state-dir`
+(lockstep) it logs every step and snapshots its state (services/checkpoint.py) and resumes after a
+crash; in real-time mode its state is only the progress along the newest path, which the next
+path resets.
 """
 
 from __future__ import annotations
