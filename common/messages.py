@@ -78,13 +78,18 @@ def _fail(msg: str) -> MessageError:
     return MessageError(msg)
 
 
+_DTYPES = {name: np.dtype(name) for name in _ALLOWED_DTYPES}
+
+
 def _coerce_array(value: Any, spec: Arr, where: str) -> np.ndarray:
     """Sender side: accept array-likes castable (same kind) to the spec dtype; then check."""
+    dt = _DTYPES[spec.dtype]
+    if type(value) is np.ndarray and value.dtype == dt:  # the common case: no conversion
+        return _check_array(value, spec, where)
     try:
         arr = np.asarray(value)
     except (ValueError, TypeError) as exc:
         raise _fail(f"{where} is not an array ({exc})") from None
-    dt = np.dtype(spec.dtype)
     if arr.dtype != dt:
         castable = arr.dtype != object and np.can_cast(arr.dtype, dt, casting="same_kind")
         if not castable and not (arr.size == 0 and arr.dtype == np.float64):  # np.asarray([]) is float64
@@ -101,11 +106,19 @@ def _check_array(arr: np.ndarray, spec: Arr, where: str) -> np.ndarray:
             raise _fail(f"{where} must have size {want} on axis {axis}, got shape {arr.shape}")
     if arr.size > MAX_ARRAY_ELEMENTS:
         raise _fail(f"{where} has {arr.size} elements, more than the limit {MAX_ARRAY_ELEMENTS}")
-    if arr.dtype.kind == "f" and spec.finite and arr.size and not np.isfinite(arr).all():
-        raise _fail(f"{where} must contain only finite values")
-    if spec.nonneg and arr.size and arr.dtype.kind in "if" and (arr < 0).any():
-        raise _fail(f"{where} must contain only non-negative values")
-    return np.ascontiguousarray(arr)
+    if arr.size:
+        kind = arr.dtype.kind
+        finite = kind == "f" and spec.finite
+        nonneg = spec.nonneg and kind in "if"
+        if finite or nonneg:
+            # min and max are NaN when any element is: one pass each, no temporaries
+            lo = arr.min()
+            if finite and not (math.isfinite(lo) and math.isfinite(arr.max())):
+                raise _fail(f"{where} must contain only finite values")
+            # (a NaN, allowed where finite=False, is not negative)
+            if nonneg and (lo < 0 if kind == "i" or finite else bool((arr < 0).any())):
+                raise _fail(f"{where} must contain only non-negative values")
+    return arr if arr.flags.c_contiguous else np.ascontiguousarray(arr)
 
 
 def _array_from_wire(raw: Any, spec: Arr, where: str) -> np.ndarray:
@@ -151,6 +164,16 @@ class _FieldSpec:
     def coerce(self, value: Any, where: str) -> Any:
         """Sender side: normalise Python / numpy scalars and arrays; check."""
         k = self.kind
+        # exact-type fast paths (most values): the same result as the checks below
+        tv = type(value)
+        if tv is float and k == "float":
+            if math.isfinite(value):
+                return value
+        elif tv is int and k == "int":
+            if _INT64_MIN <= value <= _INT64_MAX:
+                return value
+        elif tv is bool and k == "bool":
+            return value
         if k == "float":
             real = isinstance(value, int | float | np.integer | np.floating)
             if isinstance(value, bool | np.bool_) or not real:
@@ -284,10 +307,12 @@ class Message:
 
     _specs: ClassVar[tuple[_FieldSpec, ...]] = ()
 
+    _wheres: ClassVar[tuple[str, ...]] = ()  # "Type.field" of each spec, for error messages
+
     def __post_init__(self) -> None:
         cls = type(self)
-        for spec in cls._specs:
-            value = spec.coerce(getattr(self, spec.name), f"{cls.__name__}.{spec.name}")
+        for spec, where in zip(cls._specs, cls._wheres, strict=True):
+            value = spec.coerce(getattr(self, spec.name), where)
             object.__setattr__(self, spec.name, value)
         self._check()
 
@@ -614,6 +639,7 @@ for _t in _TYPES:
     _t._specs = tuple(
         _spec_from_hint(f.name, get_type_hints(_t, include_extras=True)[f.name]) for f in fields(_t)
     )
+    _t._wheres = tuple(f"{_t.__name__}.{spec.name}" for spec in _t._specs)
 del _t
 
 

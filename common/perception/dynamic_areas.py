@@ -353,10 +353,13 @@ class DynamicAreaBuilder:
         self._cut: dict[int, float] = {}  # mode (iii): points with stamp <= cut are forgotten
         self._hidden: dict[int, tuple[int, float]] = {}  # mode (ii): track -> (revision, cut) when hidden
         self._raster: dict[bytes, _Raster] = {}
+        self._raster_obj: dict[int, tuple[BaseGeometry, _Raster]] = {}  # id(polygon) -> (it, raster)
         self._cycle = 0
         self.hidden_areas: tuple[DynamicArea, ...] = ()  # built but not returned this cycle
         self.obstacles: ObstacleSet = ObstacleSet.empty()  # x_do of this cycle (with predictions)
         self.forgotten_track_ids: tuple[int, ...] = ()  # dead tracks with no points left (mode (iii))
+        # the last merge: (its polygons, their members, the merged polygons, their members)
+        self._merge_memo: tuple | None = None
 
     # -- per-track hulls ----------------------------------------------------------
     def _track_geom(self, t: Track) -> _TrackGeom | None:
@@ -403,6 +406,10 @@ class DynamicAreaBuilder:
         return poly
 
     def _raster_of(self, poly: BaseGeometry) -> _Raster:
+        hit = self._raster_obj.get(id(poly))
+        if hit is not None and hit[0] is poly:  # the same polygon object as a cycle before
+            hit[1].used = self._cycle
+            return hit[1]
         key = shapely.to_wkb(poly)
         r = self._raster.get(key)
         if r is None:
@@ -421,7 +428,26 @@ class DynamicAreaBuilder:
             r = _Raster(rows, cols, mask, int(np.count_nonzero(mask)), cells)
             self._raster[key] = r
         r.used = self._cycle
+        self._raster_obj[id(poly)] = (poly, r)
         return r
+
+    @staticmethod
+    def _merge(polys: list[BaseGeometry], members: list[list[int]]) -> tuple[list, list]:
+        """Merge intersecting areas into the hull of their members until none intersect."""
+        while len(polys) > 1:
+            pairs = _intersecting_pairs(polys)
+            if pairs.shape[1] == 0:
+                break
+            new_polys, new_members = [], []
+            for comp in _components(len(polys), pairs):
+                if len(comp) == 1:
+                    new_polys.append(polys[comp[0]])
+                    new_members.append(members[comp[0]])
+                else:
+                    new_polys.append(shapely.GeometryCollection([polys[i] for i in comp]).convex_hull)
+                    new_members.append(sorted(m for i in comp for m in members[i]))
+            polys, members = new_polys, new_members
+        return polys, members
 
     # -- main entry -----------------------------------------------------------------
     def update(self, tracks, *, region: VisibleRegion) -> tuple[DynamicArea, ...]:
@@ -445,20 +471,17 @@ class DynamicAreaBuilder:
             polys.append(poly)
             members.append([t.track_id])
 
-        # 3: merge intersecting areas into the hull of their members until none intersect.
-        while len(polys) > 1:
-            pairs = _intersecting_pairs(polys)
-            if pairs.shape[1] == 0:
-                break
-            new_polys, new_members = [], []
-            for comp in _components(len(polys), pairs):
-                if len(comp) == 1:
-                    new_polys.append(polys[comp[0]])
-                    new_members.append(members[comp[0]])
-                else:
-                    new_polys.append(shapely.GeometryCollection([polys[i] for i in comp]).convex_hull)
-                    new_members.append(sorted(m for i in comp for m in members[i]))
-            polys, members = new_polys, new_members
+        # 3: merge intersecting areas into the hull of their members until none intersect. Most
+        # cycles bring the very same polygons (only moving tracks get new ones): the same result.
+        memo = self._merge_memo
+        if (memo is not None and len(memo[0]) == len(polys) and memo[1] == members
+                and all(a is b for a, b in zip(memo[0], polys, strict=True))):
+            polys, members = list(memo[2]), [list(m) for m in memo[3]]
+        else:
+            merge_in = (polys, [list(m) for m in members])
+            polys, members = self._merge(polys, members)
+            self._merge_memo = (*merge_in, tuple(polys), tuple(tuple(m) for m in members))
+
 
         # 4: rasterise (cached), density, visibility.
         alive = [t for t in tracks if t.alive]
@@ -504,6 +527,8 @@ class DynamicAreaBuilder:
         # drop rasters not used for a few cycles
         if len(self._raster) > 4 * max(len(polys), 8):
             self._raster = {k: v for k, v in self._raster.items() if v.used >= self._cycle - 1}
+        if len(self._raster_obj) > 4 * max(len(polys), 8):
+            self._raster_obj = {k: v for k, v in self._raster_obj.items() if v[1].used >= self._cycle - 1}
         self.forgotten_track_ids = tuple(sorted(forgotten))
         self.hidden_areas = tuple(sorted(hidden, key=lambda a: a.area_id))
         return tuple(sorted(shown, key=lambda a: a.area_id))

@@ -97,13 +97,21 @@ def _patch(Td: np.ndarray, valid: np.ndarray, r0: int, c0: int) -> tuple[list, l
     return t.tolist(), v.tolist()
 
 
-def _eval(Td: np.ndarray, valid: np.ndarray, gx: float, gy: float, or_: int = 0, oc: int = 0
-          ) -> tuple[float, float, float] | None:
-    """Bilinear T and grad T (per cell) at grid point (gx=col, gy=row); None if no valid corner."""
+def _eval(Td: np.ndarray, valid: np.ndarray, gx: float, gy: float, or_: int = 0, oc: int = 0,
+          memo: list | None = None) -> tuple[float, float, float] | None:
+    """Bilinear T and grad T (per cell) at grid point (gx=col, gy=row); None if no valid corner.
+
+    ``memo`` (a descent's own list) keeps the last 4x4 patch: half-cell steps mostly stay in it."""
     u, v = gx - 0.5, gy - 0.5  # coordinates in cell-centre units
     c_base, r_base = math.floor(u), math.floor(v)
     fu, fv = u - c_base, v - r_base
-    t, ok = _patch(Td, valid, r_base - 1 - or_, c_base - 1 - oc)  # patch rows r_base-1 .. r_base+2
+    key = (r_base - 1 - or_, c_base - 1 - oc)  # patch rows r_base-1 .. r_base+2
+    if memo is not None and memo and memo[0] == key:
+        t, ok = memo[1], memo[2]
+    else:
+        t, ok = _patch(Td, valid, key[0], key[1])
+        if memo is not None:
+            memo[:] = (key, t, ok)
     tw = tsum = gxs = gys = 0.0
     for i, wr in ((1, 1.0 - fv), (2, fv)):
         for j, wc in ((1, 1.0 - fu), (2, fu)):
@@ -227,7 +235,8 @@ def _descend(Td: np.ndarray, valid: np.ndarray, or_: int, oc: int, start_xy, *, 
         r, c = rn, cn
         g = np.array([c + 0.5, r + 0.5])
     gx, gy = float(g[0]), float(g[1])
-    ev = _eval(Td, valid, gx, gy, or_, oc)
+    memo: list = []  # the last 4x4 patch `_eval` read (Td and valid do not change during the descent)
+    ev = _eval(Td, valid, gx, gy, or_, oc, memo)
     cur = ev[0] if ev is not None else float(Td[r - or_, c - oc])
     if max_steps is None:
         max_steps = int(8 * (h + w) / step_cells) + 100
@@ -241,7 +250,7 @@ def _descend(Td: np.ndarray, valid: np.ndarray, or_: int, oc: int, start_xy, *, 
                 nx, ny = gx - step_cells * dgx / norm, gy - step_cells * dgy / norm
                 rn, cn = math.floor(ny), math.floor(nx)
                 if _move_ok(valid, r - or_, c - oc, rn - or_, cn - oc):
-                    ev_n = _eval(Td, valid, nx, ny, or_, oc)
+                    ev_n = _eval(Td, valid, nx, ny, or_, oc, memo)
                     if ev_n is not None and ev_n[0] < cur:
                         gx, gy, r, c, cur, ev = nx, ny, rn, cn, ev_n[0], ev_n
                         moved = True
@@ -262,7 +271,7 @@ def _descend(Td: np.ndarray, valid: np.ndarray, or_: int, oc: int, start_xy, *, 
                 break  # local minimum of T: the source
             r, c, cur = br + or_, bc + oc, best
             gx, gy = c + 0.5, r + 0.5
-            ev = _eval(Td, valid, gx, gy, or_, oc)
+            ev = _eval(Td, valid, gx, gy, or_, oc, memo)
         pts.append((gx, gy))
     else:
         raise PlanningError(f"path descent did not reach the goal within {max_steps} steps")
@@ -461,14 +470,16 @@ def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any
                 t = 0.0  # a guessed band on the whole window may miss and cost a second run: no band
         T, Td, valid = run(box, t)
         r0, c0 = box[0], box[2]
+        need = None  # the band the start asks for, when it is wider than this run's
         if t > 0:
             sr, sc = int(s_rc[0]) - r0, int(s_rc[1]) - c0
             if 0 <= sr < valid.shape[0] and 0 <= sc < valid.shape[1] and valid[sr, sc]:
-                need = _BAND_SLACK * float(Td[sr, sc]) + slack
                 known = True
-                if need > t:  # the start is in, maybe not all that the descent reads: widen once
-                    t = need
-                    continue
+                want = _BAND_SLACK * float(Td[sr, sc]) + slack
+                # the start is in, maybe not all that the descent reads: the descent tells (below);
+                # widening at once cost a second run of the same size whenever T at the start had
+                # grown by a few per cent since the hint
+                need = want if want > t else None
         reads = _Reads()
         try:
             pts = _descend(Td, valid, or_ + r0, oc + c0, start, grid=grid, step_cells=0.5, max_steps=None,
@@ -486,7 +497,8 @@ def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any
                     err = None  # no reference cycle frame -> err -> traceback -> frame (see `_from_front`)
             return pts, T, (r0, c0)
         err = None
-        t = 0.0 if box == whole else _GROWTH * t  # the band left out cells the descent needs: widen
+        # the band left out cells the descent needs: widen to what the start asks for, else grow
+        t = need if need is not None else 0.0 if box == whole else _GROWTH * t
 
 
 @dataclass(frozen=True, eq=False)
