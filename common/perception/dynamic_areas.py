@@ -353,7 +353,7 @@ class DynamicAreaBuilder:
         self._cut: dict[int, float] = {}  # mode (iii): points with stamp <= cut are forgotten
         self._hidden: dict[int, tuple[int, float]] = {}  # mode (ii): track -> (revision, cut) when hidden
         self._raster: dict[bytes, _Raster] = {}
-        self._raster_obj: dict[int, tuple[BaseGeometry, _Raster]] = {}  # id(polygon) -> (it, raster)
+        self._raster_obj: dict[int, list] = {}  # id(polygon) -> [it, its raster, cycle last asked]
         self._cycle = 0
         self.hidden_areas: tuple[DynamicArea, ...] = ()  # built but not returned this cycle
         self.obstacles: ObstacleSet = ObstacleSet.empty()  # x_do of this cycle (with predictions)
@@ -408,7 +408,7 @@ class DynamicAreaBuilder:
     def _raster_of(self, poly: BaseGeometry) -> _Raster:
         hit = self._raster_obj.get(id(poly))
         if hit is not None and hit[0] is poly:  # the same polygon object as a cycle before
-            hit[1].used = self._cycle
+            hit[1].used = hit[2] = self._cycle
             return hit[1]
         key = shapely.to_wkb(poly)
         r = self._raster.get(key)
@@ -428,7 +428,7 @@ class DynamicAreaBuilder:
             r = _Raster(rows, cols, mask, int(np.count_nonzero(mask)), cells)
             self._raster[key] = r
         r.used = self._cycle
-        self._raster_obj[id(poly)] = (poly, r)
+        self._raster_obj[id(poly)] = [poly, r, self._cycle]
         return r
 
     @staticmethod
@@ -528,7 +528,7 @@ class DynamicAreaBuilder:
         if len(self._raster) > 4 * max(len(polys), 8):
             self._raster = {k: v for k, v in self._raster.items() if v.used >= self._cycle - 1}
         if len(self._raster_obj) > 4 * max(len(polys), 8):
-            self._raster_obj = {k: v for k, v in self._raster_obj.items() if v[1].used >= self._cycle - 1}
+            self._raster_obj = {k: v for k, v in self._raster_obj.items() if v[2] >= self._cycle - 1}
         self.forgotten_track_ids = tuple(sorted(forgotten))
         self.hidden_areas = tuple(sorted(hidden, key=lambda a: a.area_id))
         return tuple(sorted(shown, key=lambda a: a.area_id))
