@@ -114,6 +114,12 @@ def add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--projection", type=float, default=0.0, help="obstacle motion projection horizon, s")
     p.add_argument("--visibility", type=_positive_float, default=None, help="monitoring range r_v, m")
     p.add_argument("--start", default=None, help="robot start x,y[,yaw] in map metres")
+    p.add_argument(
+        "--no-fmm-corridor",
+        dest="fmm_corridor",
+        action="store_false",
+        help="plan every fresh FMM front on the whole window (no coarse corridor first; slower on big maps)",
+    )
 
 
 def mission_config_from_args(args: argparse.Namespace):
@@ -138,6 +144,7 @@ def mission_config_from_args(args: argparse.Namespace):
         projection_s=args.projection,
         visibility_range_m=args.visibility,
         start=start,
+        fmm_corridor=args.fmm_corridor,
     )
 
 

@@ -6,7 +6,9 @@
   versions in constraints.txt on this project's machine kind (x86-64 with AVX-512): another numpy
   build or CPU may round a transcendental function differently.
 - The shortcuts taken by `common.planning.fmm_path` and `common.planning.high_level` give exactly
-  what the long way gives, on random inputs.
+  what the long way gives, on random inputs. The one approximation, the coarse corridor of fresh
+  fronts on big windows (`MissionConfig.fmm_corridor`), is off in the large pin and checked for
+  closeness against it (its own tests: tests/test_fmm_corridor.py).
 """
 
 from __future__ import annotations
@@ -37,8 +39,8 @@ PINNED = {
         dict(monitored_ratio=0.267369, path_length_m=16.7898, steps=600, end_reason="timeout"),
         "5ee64474cd81ce9e07cd8afdbdc33c454a8183ee8552ae405ed1659aebcbcdb4",
     ),
-    "large_seed1_40s": (
-        dict(map="large", seed=1, max_time_s=40.0),
+    "large_seed1_40s": (  # the exact planner: the corridor is the one approximation (test below)
+        dict(map="large", seed=1, max_time_s=40.0, fmm_corridor=False),
         dict(monitored_ratio=0.196228, path_length_m=14.2177, steps=400, end_reason="timeout"),
         "4f7b873e78a53fc07b47cd25d4cc57ab1991ba634c84d34b192e7c75a190a47b",
     ),
@@ -53,6 +55,33 @@ def test_pinned_mission_is_bit_identical(name):
     assert got == fields
     assert result.trajectory.shape == (fields["steps"] + 1, 4)
     assert hashlib.sha256(result.trajectory.tobytes()).hexdigest() == digest
+
+
+def test_corridor_mission_keeps_the_pinned_summary_and_nearly_the_trajectory():
+    """The coarse corridor (`fmm_path.corridor_mask`, on by default) is the one speed-up that may move
+    the robot: on the pinned `large` mission it keeps the summary and stays within 5 cm of the exact
+    trajectory (the exact one is pinned above)."""
+    kw, fields, _ = PINNED["large_seed1_40s"]
+    exact = run_mission(MissionConfig(**kw))
+    fmm_path._LAST_FRONT.clear()
+    used = []
+    real = fmm_path._corridor_plan
+
+    def counting(*a, **k):
+        out = real(*a, **k)
+        used.append(out is not None)
+        return out
+
+    fmm_path._corridor_plan = counting
+    try:
+        approx = run_mission(MissionConfig(**{**kw, "fmm_corridor": True}))
+    finally:
+        fmm_path._corridor_plan = real
+    assert any(used)  # the corridor did plan in this mission
+    got = {k: approx.summary[k] for k in fields}
+    assert got == {k: exact.summary[k] for k in fields} == fields
+    assert approx.trajectory.shape == exact.trajectory.shape
+    assert float(np.abs(approx.trajectory[:, 1:3] - exact.trajectory[:, 1:3]).max()) < 0.05
 
 
 # -- _reuse_bound: the minimum of T within 2 cells of a changed speed -------------------------------

@@ -36,6 +36,7 @@ class MissionConfig:
     visibility_range_m: float | None = None  # monitoring range r_v; None = the scenario's
     start: tuple[float, float, float] | None = None  # robot start (x, y, yaw); None = the scenario's
     fmm_window_m: float = 5.0  # path wavefront limited to the start-goal box grown by this, metres; 0 = map
+    fmm_corridor: bool = True  # fresh fronts on big windows run in a coarse corridor first (fmm_path)
     blocked_wait_s: float = 20.0  # how long to wait when every unseen cell is cut off, seconds
     stuck_window_s: float = 60.0  # no progress (motion or new cells) for this long = stuck, seconds
     robot: RobotConfig = field(default_factory=RobotConfig)  # robot footprint and limits
@@ -64,6 +65,8 @@ class MissionConfig:
                 raise ConfigError(f"{name.replace('_', '-')} must be a positive number, got {value!r}")
         if not (_finite(self.fmm_window_m) and self.fmm_window_m >= 0.0):
             raise ConfigError(f"fmm-window must be >= 0 metres, got {self.fmm_window_m!r}")
+        if not isinstance(self.fmm_corridor, bool):
+            raise ConfigError(f"fmm-corridor must be true or false, got {self.fmm_corridor!r}")
         if not (_finite(self.o_th) and 0.0 <= self.o_th <= 1.0):
             raise ConfigError(f"o-th must be a fraction in [0, 1], got {self.o_th!r}")
         if not (_finite(self.safety_factor) and self.safety_factor >= 0.0):

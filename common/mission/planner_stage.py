@@ -196,6 +196,7 @@ class PlannerStage:
                 goal_xy=np.asarray(decision.goal_xy),
                 start_xy=view.robot.xy,
                 window_margin_m=self._cfg.fmm_window_m or None,
+                corridor=self._cfg.fmm_corridor,
             )
         except PlanningError:
             return np.zeros((0, 2))

@@ -501,6 +501,70 @@ def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any
         t = need if need is not None else 0.0 if box == whole else _GROWTH * t
 
 
+# -- fresh fronts on big windows: a coarse corridor first ----------------------------------------
+
+_CORRIDOR_MIN_CELLS = 150_000  # a fresh front on a window at least this big runs in a corridor
+_CORRIDOR_BLOCK = 4  # coarse cells of 4 x 4 plan cells (0.2 m on a 0.05 m map)
+_CORRIDOR_SLACK = 0.1  # coarse cells on some coarse route at most 10 % above the coarse best
+_CORRIDOR_GROW = 1  # coarse cells added around the corridor
+
+
+def corridor_mask(F: np.ndarray, src: np.ndarray, start_rc: np.ndarray, *, resolution_m: float,
+                  block: int = _CORRIDOR_BLOCK, slack: float = _CORRIDOR_SLACK, grow: int = _CORRIDOR_GROW
+                  ) -> np.ndarray | None:
+    """Bool mask on ``F``: the cells of every coarse route from ``src`` to ``start_rc`` (cells of F)
+    at most ``1 + slack`` times the best; None when the coarse front does not reach the start.
+
+    Coarse cells are ``block`` x ``block`` cells of F with their mean speed (a wall's cells count as
+    0, so a coarse cell is passable when any of its cells is: no passage closes; a wall thinner than
+    a coarse cell may open, and then the fine front in the corridor misses the start and
+    `plan_path` runs the whole window; C-space walls are the wall plus the robot radius on each
+    side, 8 cells and more at 0.05 m). A coarse cell is in
+    when T from the goal plus T from the start is within the slack of the best (two coarse FMMs),
+    and the set is grown by ``grow`` coarse cells.
+    """
+    h, w = F.shape
+    k = int(block)
+    hc, wc = -(-h // k), -(-w // k)
+    pad = np.zeros((hc * k, wc * k))
+    pad[:h, :w] = F
+    coarse = pad.reshape(hc, k, wc, k).mean(axis=(1, 3))
+    gb = (int(src[0]) // k, int(src[1]) // k)
+    sb = (int(start_rc[0]) // k, int(start_rc[1]) // k)
+    if not (0 <= sb[0] < hc and 0 <= sb[1] < wc):
+        return None
+    res = k * float(resolution_m)
+    try:
+        tg = travel_time(coarse, gb, resolution_m=res)
+        if np.ma.getmaskarray(tg)[sb]:
+            return None
+        best = float(tg[sb])
+        reach = (1.0 + slack) * best + res / float(coarse.max())  # the band: a coarse cell past the slack
+        ts = travel_time(coarse, sb, resolution_m=res, narrow=reach)
+    except PlanningError:
+        return None
+    total = np.ma.getdata(tg) + np.ma.getdata(ts)
+    inside = ~np.ma.getmaskarray(tg) & ~np.ma.getmaskarray(ts) & (total <= (1.0 + slack) * best)
+    if grow > 0:
+        inside = ndimage.binary_dilation(inside, structure=np.ones((3, 3), dtype=bool), iterations=int(grow))
+    return np.repeat(np.repeat(inside, k, axis=0), k, axis=1)[:h, :w]
+
+
+def _corridor_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any, or_: int, oc: int,
+                   order: int, speed: np.ndarray):
+    """`_window_plan` on the window with the speed kept only in its corridor; None when the corridor
+    is not found or its front does not carry the descent (the caller then runs the whole window)."""
+    s_rc = grid.cells_from_points(start[None])[0] - (or_, oc)
+    mask = corridor_mask(F, src, s_rc, resolution_m=float(grid.resolution_m))
+    if mask is None:
+        return None
+    try:
+        return _window_plan(np.where(mask, F, 0.0), src, start, grid=grid, or_=or_, oc=oc, narrow=0.0,
+                            order=order, speed=speed, band=False)
+    except PlanningError:
+        return None
+
+
 @dataclass(frozen=True, eq=False)
 class _Front:
     """The last front computed: T is exact for ``F`` (its window of the map) where ``valid``."""
@@ -614,6 +678,7 @@ def plan_path(
     order: int = 2,
     window_margin_m: float | None = None,
     band: bool = True,
+    corridor: bool = True,
 ) -> PathPlan:
     """Travel time from the goal over ``speed`` and its descent from the start; ends at ``goal_xy``.
 
@@ -628,6 +693,12 @@ def plan_path(
     a window whose goal component does not come within reach of the start (`_start_cut_off`) is
     grown without running the FMM on it, and a banded front on the whole window that ran out of
     cells (`_exhausted`) is not run again without band.
+
+    ``corridor`` (default, with ``band``): a fresh front on a window of at least
+    `_CORRIDOR_MIN_CELLS` cells runs only in the corridor of `corridor_mask` (coarse routes within
+    10 % of the coarse best), where the front floods a fraction of the window; when that front does
+    not carry the descent, the window runs whole. This is the one approximation here: the path is
+    the best within the corridor (docs/paper-notes.md, Sec. 7.2.2).
     """
     goal = np.asarray(goal_xy, dtype=np.float64).reshape(2)
     start = np.asarray(start_xy, dtype=np.float64).reshape(2)
@@ -671,6 +742,13 @@ def plan_path(
                     hr, hc = int(s_rc[0]) - front.box_rc[0], int(s_rc[1]) - front.box_rc[1]
                     if 0 <= hr < front.Td.shape[0] and 0 <= hc < front.Td.shape[1]:
                         hint = float(front.Td[hr, hc])
+                planned = None
+                if corridor and cache and (r1 - r0) * (c1 - c0) >= _CORRIDOR_MIN_CELLS:
+                    planned = _corridor_plan(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0,
+                                             order=order, speed=speed)
+                if planned is not None:  # its T holds only in the corridor: the cached front stays
+                    pts, T, (br, bc) = planned
+                    break
                 pts, T, (br, bc) = _window_plan(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0,
                                                 narrow=narrow, order=order, speed=speed, band=band,
                                                 t_hint=hint)

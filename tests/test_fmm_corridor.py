@@ -1,0 +1,113 @@
+"""The coarse corridor of fresh FMM fronts on big windows (`fmm_path.corridor_mask`, issue 4).
+
+Known answers on a two-route map, the refusals, and on random worlds the properties that make it
+safe: the corridor only removes routes (its cost is never below the whole window's), its path stays
+on passable cells, and it finds the whole window's path to within a small cost.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.grid import GridMap
+from common.planning import fmm_path
+from common.planning.fmm_path import corridor_mask, plan_path
+
+
+def _grid(h: int, w: int, res: float = 0.05) -> GridMap:
+    free = np.ones((h, w), dtype=bool)
+    return GridMap("t", free, ~free, res, (0.0, 0.0), 0.0)
+
+
+def _two_routes(thick: int = 10) -> np.ndarray:
+    """120 x 200 cells: a wall across the middle (``thick`` cells, as C-space walls are: the wall
+    and the robot radius on both sides) with a near door (short route) and a far door."""
+    F = np.full((120, 200), 2.0)
+    F[56:56 + thick, :] = 0.0  # the wall between start (top) and goal (bottom)
+    F[56:56 + thick, 90:110] = 2.0  # near door, straight between them
+    F[56:56 + thick, 0:8] = 2.0  # far door at the left edge
+    return F
+
+
+def test_corridor_holds_the_short_route_and_not_the_far_door():
+    F = _two_routes()
+    mask = corridor_mask(F, np.array([100, 100]), np.array([20, 100]), resolution_m=0.05)
+    assert mask is not None and mask.shape == F.shape
+    assert mask[20:101, 100].all()  # the straight line through the near door
+    assert not mask[60, 0:8].any()  # the far door is more than 10 % longer
+    assert mask.sum() < 0.5 * F.size
+
+
+def test_corridor_takes_the_far_door_when_the_near_one_is_shut():
+    F = _two_routes()
+    F[56:66, 90:110] = 0.0
+    mask = corridor_mask(F, np.array([100, 100]), np.array([20, 100]), resolution_m=0.05)
+    assert mask is not None
+    assert mask[60, 0:8].any() and not mask[60, 90:110].any()
+
+
+def test_corridor_refuses_a_start_the_coarse_front_does_not_reach():
+    F = _two_routes()
+    F[56:66, :] = 0.0  # no door at all
+    assert corridor_mask(F, np.array([100, 100]), np.array([20, 100]), resolution_m=0.05) is None
+    assert corridor_mask(F, np.array([100, 100]), np.array([500, 100]), resolution_m=0.05) is None
+
+
+def test_a_wall_thinner_than_a_coarse_cell_falls_back_to_the_whole_window(monkeypatch):
+    """A 2-cell wall vanishes in 4 x 4 coarse cells: the corridor runs straight through it, its fine
+    front cannot reach the start, and the plan is the whole window's (the far door)."""
+    F = np.zeros((400, 420))
+    F[:, :] = 2.0
+    F[200:202, :] = 0.0
+    F[200:202, 0:8] = 2.0  # the only door, far to the left
+    grid = _grid(*F.shape)
+    goal_xy, start_xy = grid.points_from_cells(np.array([[300, 300], [100, 300]]))
+    results = []
+    real = fmm_path._corridor_plan
+    def recording(*a, **k):
+        results.append(real(*a, **k))
+        return results[-1]
+
+    monkeypatch.setattr(fmm_path, "_corridor_plan", recording)
+    fmm_path._LAST_FRONT.clear()
+    whole = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0, corridor=False)
+    fmm_path._LAST_FRONT.clear()
+    fast = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0)
+    fmm_path._LAST_FRONT.clear()
+    assert results and all(r is None for r in results)  # tried, and refused
+    assert fast.cost_s == whole.cost_s
+    assert np.array_equal(fast.points_xy, whole.points_xy)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_corridor_plan_on_random_worlds(seed, monkeypatch):
+    rng = np.random.default_rng(seed)
+    h, w = 420, 420  # 176,400 cells: over the corridor threshold
+    grid = _grid(h, w)
+    F = rng.uniform(1.0, 6.0, (h // 20, w // 20)).repeat(20, 0).repeat(20, 1)  # slow and fast patches
+    for _ in range(60):  # wall pieces
+        r, c = (int(v) for v in rng.integers(0, h - 40, 2))
+        if rng.random() < 0.5:
+            F[r:r + 3, c:c + int(rng.integers(10, 40))] = 0.0
+        else:
+            F[r:r + int(rng.integers(10, 40)), c:c + 3] = 0.0
+    goal_rc, start_rc = np.array([30, 30]), np.array([390, 380])
+    F[goal_rc[0] - 2:goal_rc[0] + 3, goal_rc[1] - 2:goal_rc[1] + 3] = 3.0
+    F[start_rc[0] - 2:start_rc[0] + 3, start_rc[1] - 2:start_rc[1] + 3] = 3.0
+    goal_xy, start_xy = grid.points_from_cells(np.array([goal_rc, start_rc]))
+    used = []
+    real = fmm_path._corridor_plan
+    monkeypatch.setattr(fmm_path, "_corridor_plan", lambda *a, **k: used.append(1) or real(*a, **k))
+
+    fmm_path._LAST_FRONT.clear()
+    whole = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0, corridor=False)
+    fmm_path._LAST_FRONT.clear()
+    fast = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0)
+    fmm_path._LAST_FRONT.clear()
+    assert used  # the corridor was tried
+    assert fast.cost_s >= whole.cost_s - 1e-9  # it only removes routes
+    assert fast.cost_s <= 1.02 * whole.cost_s
+    rc = grid.cells_from_points(fast.points_xy)
+    assert (F[rc[:, 0], rc[:, 1]] > 0).all()
+    assert np.allclose(fast.points_xy[[0, -1]], [start_xy, goal_xy])
