@@ -558,11 +558,16 @@ def _corridor_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: A
     mask = corridor_mask(F, src, s_rc, resolution_m=float(grid.resolution_m))
     if mask is None:
         return None
+    # the FMM on the corridor's bounding box only (the same T: every cell outside has speed 0)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    sub = np.where(mask[r0:r1, c0:c1], F[r0:r1, c0:c1], 0.0)
     try:
-        return _window_plan(np.where(mask, F, 0.0), src, start, grid=grid, or_=or_, oc=oc, narrow=0.0,
-                            order=order, speed=speed, band=False)
+        pts, T, (br, bc) = _window_plan(sub, src - (r0, c0), start, grid=grid, or_=or_ + r0, oc=oc + c0,
+                                        narrow=0.0, order=order, speed=speed, band=False)
     except PlanningError:
         return None
+    return pts, T, (br + r0, bc + c0)
 
 
 @dataclass(frozen=True, eq=False)
