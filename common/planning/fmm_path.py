@@ -112,35 +112,112 @@ def _eval(Td: np.ndarray, valid: np.ndarray, gx: float, gy: float, or_: int = 0,
         t, ok = _patch(Td, valid, key[0], key[1])
         if memo is not None:
             memo[:] = (key, t, ok)
+    # the four corners (rows r_base, r_base + 1; columns c_base, c_base + 1), unrolled in the order
+    # of the loop they replace: (1, 1), (1, 2), (2, 1), (2, 2) of the patch
+    t0, t1, t2, t3 = t
+    ok0, ok1, ok2, ok3 = ok
+    wr1, wr2, wc1, wc2 = 1.0 - fv, fv, 1.0 - fu, fu
     tw = tsum = gxs = gys = 0.0
-    for i, wr in ((1, 1.0 - fv), (2, fv)):
-        for j, wc in ((1, 1.0 - fu), (2, fu)):
-            wgt = wr * wc
-            if not ok[i][j] or wgt <= 0.0:
-                continue
-            tc = t[i][j]
-            left, right = ok[i][j - 1], ok[i][j + 1]
-            if left and right:
-                dc = 0.5 * (t[i][j + 1] - t[i][j - 1])
-            elif right:
-                dc = t[i][j + 1] - tc
-            elif left:
-                dc = tc - t[i][j - 1]
-            else:
-                dc = 0.0
-            down, up = ok[i - 1][j], ok[i + 1][j]
-            if down and up:
-                dr = 0.5 * (t[i + 1][j] - t[i - 1][j])
-            elif up:
-                dr = t[i + 1][j] - tc
-            elif down:
-                dr = tc - t[i - 1][j]
-            else:
-                dr = 0.0
-            tw += wgt
-            tsum += wgt * tc
-            gxs += wgt * dc
-            gys += wgt * dr
+    wgt = wr1 * wc1
+    if ok1[1] and wgt > 0.0:
+        tc = t1[1]
+        left, right = ok1[0], ok1[2]
+        if left and right:
+            dc = 0.5 * (t1[2] - t1[0])
+        elif right:
+            dc = t1[2] - tc
+        elif left:
+            dc = tc - t1[0]
+        else:
+            dc = 0.0
+        down, up = ok0[1], ok2[1]
+        if down and up:
+            dr = 0.5 * (t2[1] - t0[1])
+        elif up:
+            dr = t2[1] - tc
+        elif down:
+            dr = tc - t0[1]
+        else:
+            dr = 0.0
+        tw += wgt
+        tsum += wgt * tc
+        gxs += wgt * dc
+        gys += wgt * dr
+    wgt = wr1 * wc2
+    if ok1[2] and wgt > 0.0:
+        tc = t1[2]
+        left, right = ok1[1], ok1[3]
+        if left and right:
+            dc = 0.5 * (t1[3] - t1[1])
+        elif right:
+            dc = t1[3] - tc
+        elif left:
+            dc = tc - t1[1]
+        else:
+            dc = 0.0
+        down, up = ok0[2], ok2[2]
+        if down and up:
+            dr = 0.5 * (t2[2] - t0[2])
+        elif up:
+            dr = t2[2] - tc
+        elif down:
+            dr = tc - t0[2]
+        else:
+            dr = 0.0
+        tw += wgt
+        tsum += wgt * tc
+        gxs += wgt * dc
+        gys += wgt * dr
+    wgt = wr2 * wc1
+    if ok2[1] and wgt > 0.0:
+        tc = t2[1]
+        left, right = ok2[0], ok2[2]
+        if left and right:
+            dc = 0.5 * (t2[2] - t2[0])
+        elif right:
+            dc = t2[2] - tc
+        elif left:
+            dc = tc - t2[0]
+        else:
+            dc = 0.0
+        down, up = ok1[1], ok3[1]
+        if down and up:
+            dr = 0.5 * (t3[1] - t1[1])
+        elif up:
+            dr = t3[1] - tc
+        elif down:
+            dr = tc - t1[1]
+        else:
+            dr = 0.0
+        tw += wgt
+        tsum += wgt * tc
+        gxs += wgt * dc
+        gys += wgt * dr
+    wgt = wr2 * wc2
+    if ok2[2] and wgt > 0.0:
+        tc = t2[2]
+        left, right = ok2[1], ok2[3]
+        if left and right:
+            dc = 0.5 * (t2[3] - t2[1])
+        elif right:
+            dc = t2[3] - tc
+        elif left:
+            dc = tc - t2[1]
+        else:
+            dc = 0.0
+        down, up = ok1[2], ok3[2]
+        if down and up:
+            dr = 0.5 * (t3[2] - t1[2])
+        elif up:
+            dr = t3[2] - tc
+        elif down:
+            dr = tc - t1[2]
+        else:
+            dr = 0.0
+        tw += wgt
+        tsum += wgt * tc
+        gxs += wgt * dc
+        gys += wgt * dr
     if tw <= 0.0:
         return None
     return tsum / tw, gxs / tw, gys / tw
@@ -733,9 +810,16 @@ def plan_path(
                 front = _LAST_FRONT[0] if _LAST_FRONT else None
                 if front is not None and front.key == key:
                     reused = _from_front(front, win, sub, start, grid=grid, speed=speed)
+            planned = None
+            if reused is None and corridor and cache and (r1 - r0) * (c1 - c0) >= _CORRIDOR_MIN_CELLS:
+                # before the cut-off test: a corridor path proves the start is not cut off
+                planned = _corridor_plan(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0,
+                                         order=order, speed=speed)
             if reused is not None:
                 pts, T, (br, bc), valid, _tau = reused
                 _LAST_FRONT[:] = [_Front(key, win, sub, front.box_rc, front.Td, valid)]
+            elif planned is not None:  # its T holds only in the corridor: the cached front stays
+                pts, T, (br, bc) = planned
             elif (not covers_map and margin is not None and 0 <= goal_rc[0] < h and 0 <= goal_rc[1] < w
                   and speed[goal_rc[0], goal_rc[1]] > 0
                   and _start_cut_off(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0)):
@@ -747,13 +831,6 @@ def plan_path(
                     hr, hc = int(s_rc[0]) - front.box_rc[0], int(s_rc[1]) - front.box_rc[1]
                     if 0 <= hr < front.Td.shape[0] and 0 <= hc < front.Td.shape[1]:
                         hint = float(front.Td[hr, hc])
-                planned = None
-                if corridor and cache and (r1 - r0) * (c1 - c0) >= _CORRIDOR_MIN_CELLS:
-                    planned = _corridor_plan(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0,
-                                             order=order, speed=speed)
-                if planned is not None:  # its T holds only in the corridor: the cached front stays
-                    pts, T, (br, bc) = planned
-                    break
                 pts, T, (br, bc) = _window_plan(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0,
                                                 narrow=narrow, order=order, speed=speed, band=band,
                                                 t_hint=hint)
