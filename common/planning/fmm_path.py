@@ -580,17 +580,20 @@ def _window_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any
 
 # -- fresh fronts on big windows: a coarse corridor first ----------------------------------------
 
-_CORRIDOR_MIN_CELLS = 150_000  # a fresh front on a window at least this big runs in a corridor
+_CORRIDOR_MIN_CELLS = 40_000  # a fresh front on a window at least this big may run in a corridor
 _CORRIDOR_BLOCK = 4  # coarse cells of 4 x 4 plan cells (0.2 m on a 0.05 m map)
 _CORRIDOR_SLACK = 0.1  # coarse cells on some coarse route at most 10 % above the coarse best
 _CORRIDOR_GROW = 1  # coarse cells added around the corridor
+_CORRIDOR_SHARE = 0.5  # ... when it holds at most this share of the cells a banded front would flood
 
 
 def corridor_mask(F: np.ndarray, src: np.ndarray, start_rc: np.ndarray, *, resolution_m: float,
-                  block: int = _CORRIDOR_BLOCK, slack: float = _CORRIDOR_SLACK, grow: int = _CORRIDOR_GROW
-                  ) -> np.ndarray | None:
+                  block: int = _CORRIDOR_BLOCK, slack: float = _CORRIDOR_SLACK, grow: int = _CORRIDOR_GROW,
+                  share: float = math.inf) -> np.ndarray | None:
     """Bool mask on ``F``: the cells of every coarse route from ``src`` to ``start_rc`` (cells of F)
-    at most ``1 + slack`` times the best; None when the coarse front does not reach the start.
+    at most ``1 + slack`` times the best; None when the coarse front does not reach the start, or
+    when the corridor holds more than ``share`` of the coarse cells a front from the goal floods
+    before it reaches the start (what a banded run on the window costs, `_window_plan`).
 
     Coarse cells are ``block`` x ``block`` cells of F with their mean speed (a wall's cells count as
     0, so a coarse cell is passable when any of its cells is: no passage closes; a wall thinner than
@@ -616,23 +619,31 @@ def corridor_mask(F: np.ndarray, src: np.ndarray, start_rc: np.ndarray, *, resol
         if np.ma.getmaskarray(tg)[sb]:
             return None
         best = float(tg[sb])
-        reach = (1.0 + slack) * best + res / float(coarse.max())  # the band: a coarse cell past the slack
+        flood = int(np.count_nonzero(np.ma.getdata(tg)[~np.ma.getmaskarray(tg)] <= _BAND_SLACK * best))
+        # the band: past the limit below (ts at its source is about half a cell at the start's speed)
+        reach = (1.0 + slack) * best + res / float(coarse[sb]) + res / float(coarse.max())
         ts = travel_time(coarse, sb, resolution_m=res, narrow=reach)
     except PlanningError:
         return None
+    # T is about half a coarse cell at each source (skfmm starts the front at the cell's edge): the
+    # sum counts both, so a cell of the best route has tg + ts = best + ts at the start
     total = np.ma.getdata(tg) + np.ma.getdata(ts)
-    inside = ~np.ma.getmaskarray(tg) & ~np.ma.getmaskarray(ts) & (total <= (1.0 + slack) * best)
+    limit = (1.0 + slack) * best + float(tg[gb]) + float(ts[sb])
+    inside = ~np.ma.getmaskarray(tg) & ~np.ma.getmaskarray(ts) & (total <= limit)
     if grow > 0:
         inside = ndimage.binary_dilation(inside, structure=np.ones((3, 3), dtype=bool), iterations=int(grow))
+    if not inside.any() or np.count_nonzero(inside) > share * flood:
+        return None
     return np.repeat(np.repeat(inside, k, axis=0), k, axis=1)[:h, :w]
 
 
 def _corridor_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any, or_: int, oc: int,
                    order: int, speed: np.ndarray):
-    """`_window_plan` on the window with the speed kept only in its corridor; None when the corridor
-    is not found or its front does not carry the descent (the caller then runs the whole window)."""
+    """`_window_plan` on the window with the speed kept only in its corridor, and the corridor (bool,
+    the window's shape); None when the corridor is not found or its front does not carry the
+    descent (the caller then runs the whole window)."""
     s_rc = grid.cells_from_points(start[None])[0] - (or_, oc)
-    mask = corridor_mask(F, src, s_rc, resolution_m=float(grid.resolution_m))
+    mask = corridor_mask(F, src, s_rc, resolution_m=float(grid.resolution_m), share=_CORRIDOR_SHARE)
     if mask is None:
         return None
     # the FMM on the corridor's bounding box only (the same T: every cell outside has speed 0)
@@ -644,7 +655,7 @@ def _corridor_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: A
                                         narrow=0.0, order=order, speed=speed, band=False)
     except PlanningError:
         return None
-    return pts, T, (br + r0, bc + c0)
+    return pts, T, (br + r0, bc + c0), mask
 
 
 @dataclass(frozen=True, eq=False)
@@ -657,6 +668,23 @@ class _Front:
     box_rc: tuple[int, int]  # map (row, col) of T's first cell
     Td: np.ndarray  # T on its box, inf where not valid
     valid: np.ndarray  # bool, same shape as Td
+    # a corridor front: (map row, col of the mask's first cell, bool mask); T is exact for F kept
+    # only in the corridor, and a later plan reuses it for the new speed kept in the same corridor
+    corridor: tuple[int, int, np.ndarray] | None = None
+
+
+def _in_corridor(F: np.ndarray, win: tuple[int, int, int, int], corridor: tuple[int, int, np.ndarray]
+                 ) -> np.ndarray:
+    """The window speed ``F`` (map rows win[0]:win[1], cols win[2]:win[3]) kept in the corridor only."""
+    q0, p0, mask = corridor
+    keep = np.zeros(F.shape, dtype=bool)
+    n0, _, m0, _ = win
+    hm, wm = mask.shape
+    r0, r1 = max(n0, q0), min(n0 + F.shape[0], q0 + hm)
+    c0, c1 = max(m0, p0), min(m0 + F.shape[1], p0 + wm)
+    if r0 < r1 and c0 < c1:
+        keep[r0 - n0:r1 - n0, c0 - m0:c1 - m0] = mask[r0 - q0:r1 - q0, c0 - p0:c1 - p0]
+    return np.where(keep, F, 0.0)
 
 
 _LAST_FRONT: list[_Front] = []  # at most one entry (the front of the latest plan_path with band)
@@ -778,9 +806,10 @@ def plan_path(
 
     ``corridor`` (default, with ``band``): a fresh front on a window of at least
     `_CORRIDOR_MIN_CELLS` cells runs only in the corridor of `corridor_mask` (coarse routes within
-    10 % of the coarse best), where the front floods a fraction of the window; when that front does
-    not carry the descent, the window runs whole. This is the one approximation here: the path is
-    the best within the corridor (docs/paper-notes.md, Sec. 7.2.2).
+    10 % of the coarse best) when that corridor is at most `_CORRIDOR_SHARE` of what a banded front
+    would flood; later calls reuse it for the new speed in the same corridor. When the corridor
+    front does not carry the descent, the window runs whole. This is the one approximation here:
+    the path is the best within the corridor (docs/paper-notes.md, Sec. 7.2.2).
     """
     goal = np.asarray(goal_xy, dtype=np.float64).reshape(2)
     start = np.asarray(start_xy, dtype=np.float64).reshape(2)
@@ -809,7 +838,9 @@ def plan_path(
             if cache:
                 front = _LAST_FRONT[0] if _LAST_FRONT else None
                 if front is not None and front.key == key:
-                    reused = _from_front(front, win, sub, start, grid=grid, speed=speed)
+                    corr = getattr(front, "corridor", None)
+                    eff = sub if corr is None else _in_corridor(sub, win, corr)
+                    reused = _from_front(front, win, eff, start, grid=grid, speed=speed)
             planned = None
             if reused is None and corridor and cache and (r1 - r0) * (c1 - c0) >= _CORRIDOR_MIN_CELLS:
                 # before the cut-off test: a corridor path proves the start is not cut off
@@ -817,9 +848,14 @@ def plan_path(
                                          order=order, speed=speed)
             if reused is not None:
                 pts, T, (br, bc), valid, _tau = reused
-                _LAST_FRONT[:] = [_Front(key, win, sub, front.box_rc, front.Td, valid)]
-            elif planned is not None:  # its T holds only in the corridor: the cached front stays
-                pts, T, (br, bc) = planned
+                _LAST_FRONT[:] = [_Front(key, win, eff, front.box_rc, front.Td, valid, corr)]
+            elif planned is not None:  # a corridor front: later plans reuse it in the same corridor
+                pts, T, (br, bc), mask = planned
+                Td = np.ma.getdata(T).astype(np.float64, copy=True)
+                valid = ~np.ma.getmaskarray(T) & np.isfinite(Td)
+                Td[~valid] = np.inf
+                _LAST_FRONT[:] = [_Front(key, win, np.where(mask, sub, 0.0), (int(r0 + br), int(c0 + bc)), Td,
+                                         valid, (int(r0), int(c0), mask))]
             elif (not covers_map and margin is not None and 0 <= goal_rc[0] < h and 0 <= goal_rc[1] < w
                   and speed[goal_rc[0], goal_rc[1]] > 0
                   and _start_cut_off(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0)):

@@ -647,7 +647,9 @@ def _travel_time(
     Narrow band that grows: a cell with D_r < t is at most t * max(F) metres from the robot, so the FMM
     runs on the window of that radius with ``narrow = t`` and is exact for every cell it reaches. t
     starts at 2x the straight-line time to the nearest candidate at the mean speed and doubles until a
-    candidate is reached (a full-map FMM when the window covers the map).
+    candidate is reached (on the whole map, still banded, once the window would cover half of it;
+    without band if that band reaches none). Candidates beyond the band come back inf: only the
+    nearest one is exact, which is all `plan_goal` reads (an argmin).
     """
     h, w = speed.shape
     cr, cc = np.divmod(cand_flat, w)
@@ -666,14 +668,28 @@ def _travel_time(
         sp = np.ascontiguousarray(speed[r0:r1, c0:c1])  # skfmm misreads non-contiguous views
         phi = np.ones(sp.shape)
         phi[src_rc[0] - r0, src_rc[1] - c0] = 0.0
-        T = skfmm.travel_time(np.ma.MaskedArray(phi, sp <= 0), sp, dx=resolution_m, narrow=0.0 if full else t)
-        out = np.full(cand_flat.shape, np.inf)
-        inside = (cr >= r0) & (cr < r1) & (cc >= c0) & (cc < c1)
-        if inside.any():
-            vals = T[cr[inside] - r0, cc[inside] - c0]
-            data = np.ma.getdata(vals).astype(np.float64)
-            data[np.ma.getmaskarray(vals)] = np.inf
-            out[inside] = data
-        if full or np.isfinite(out).any():
+        phi = np.ma.MaskedArray(phi, sp <= 0)
+        box = (r0, r1, c0, c1)
+        # banded on the whole map too: the nearest candidate within the band has its exact D_r and
+        # every other is farther (a whole-map run cost 200 ms on `large`); none within: no band
+        out = _at_cells(skfmm.travel_time(phi, sp, dx=resolution_m, narrow=t), box, cr, cc)
+        if np.isfinite(out).any():
             return out
+        if full:
+            return _at_cells(skfmm.travel_time(phi, sp, dx=resolution_m, narrow=0.0), box, cr, cc)
         t *= 2.0
+
+
+def _at_cells(
+    T: np.ma.MaskedArray, box: tuple[int, int, int, int], cr: np.ndarray, cc: np.ndarray
+) -> np.ndarray:
+    """T (computed on map rows r0:r1, cols c0:c1) at the map cells (cr, cc); inf outside or masked."""
+    r0, r1, c0, c1 = box
+    out = np.full(cr.shape, np.inf)
+    inside = (cr >= r0) & (cr < r1) & (cc >= c0) & (cc < c1)
+    if inside.any():
+        vals = T[cr[inside] - r0, cc[inside] - c0]
+        data = np.ma.getdata(vals).astype(np.float64)
+        data[np.ma.getmaskarray(vals)] = np.inf
+        out[inside] = data
+    return out
