@@ -5,7 +5,8 @@ JSON's keys and types). What is measured:
 
 - ``planning_cycle_ms.<map>``: perception update + planner update (velocity map of eq. (6), the
   high-level goal of Sec. 7.1, the FMM path of Sec. 7.2.2) on the control steps where the planner
-  (re)planned, from `common.mission.runner.StepRecord`; p50 / p95 per seed, then the median over seeds.
+  (re)planned, from `common.mission.runner.StepRecord`; p50 / p95 per seed, then the median over seeds;
+  ``large_fmm_corridor``: the same on ``large`` with the approximate FMM corridor (`--fmm-corridor`).
 - ``offline_s.<map>``: the offline planner of Sec. 6 (`build_offline_plan`), median of repetitions.
 - ``realtime_factor.inprocess``: simulated / wall time of `run_mission` on ``small`` with 25 people;
   ``realtime_factor.distributed``: the same mission and seed through `mada up` (four service processes
@@ -181,10 +182,12 @@ def _cycle_of(cfg: MissionConfig, setup: MissionSetup | None = None) -> _CycleTi
     return obs
 
 
-def bench_cycle(map_name: str, people: int, seconds: float, seeds: list[int]) -> dict:
+def bench_cycle(map_name: str, people: int, seconds: float, seeds: list[int], *, fmm_corridor: bool = False
+                ) -> dict:
     p50, p95, steps, per, pla = [], [], [], [], []
     for seed in seeds:
-        obs = _cycle_of(MissionConfig(map=map_name, obstacles=people, seed=seed, max_time_s=seconds))
+        obs = _cycle_of(MissionConfig(map=map_name, obstacles=people, seed=seed, max_time_s=seconds,
+                                      fmm_corridor=fmm_corridor))
         p = _pct(obs.cycle_ms)
         p50.append(p["p50"])
         p95.append(p["p95"])
@@ -200,6 +203,7 @@ def bench_cycle(map_name: str, people: int, seconds: float, seeds: list[int]) ->
         "people": people,
         "seeds": seeds,
         "sim_seconds": seconds,
+        "fmm_corridor": fmm_corridor,
     }
 
 
@@ -387,10 +391,11 @@ def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool) -> int:
         say(f"offline {name}: {out['offline_s'][name]} s (median of {repeats})")
 
     out["planning_cycle_ms"] = {}
-    for name, people in (("small", 25), ("large", 40)):
-        c = bench_cycle(name, people, cycle_s, seeds)
-        out["planning_cycle_ms"][name] = c
-        say(f"planning cycle {name} ({people} people): p50 {c['p50']} ms, p95 {c['p95']} ms")
+    for name, people, corridor in (("small", 25, False), ("large", 40, False), ("large", 40, True)):
+        c = bench_cycle(name, people, cycle_s, seeds, fmm_corridor=corridor)
+        key = f"{name}_fmm_corridor" if corridor else name  # the approximate option (`--fmm-corridor`)
+        out["planning_cycle_ms"][key] = c
+        say(f"planning cycle {key} ({people} people): p50 {c['p50']} ms, p95 {c['p95']} ms")
 
     m = bench_mission("small", 25, seeds, mission_s)
     d = bench_distributed("small", 25, seeds[0], mission_s, timeout_s=600.0 if quick else 3600.0)

@@ -115,10 +115,9 @@ def add_mission_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--visibility", type=_positive_float, default=None, help="monitoring range r_v, m")
     p.add_argument("--start", default=None, help="robot start x,y[,yaw] in map metres")
     p.add_argument(
-        "--no-fmm-corridor",
-        dest="fmm_corridor",
-        action="store_false",
-        help="plan every fresh FMM front on the whole window (no coarse corridor first; slower on big maps)",
+        "--fmm-corridor",
+        action="store_true",
+        help="fresh FMM fronts on big windows run in a coarse corridor first (faster, approximate)",
     )
 
 

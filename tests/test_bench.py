@@ -30,7 +30,10 @@ def test_bench_quick_writes_the_required_keys(run_mada, tmp_path):
     for name in ("small", "large"):
         cyc = data["planning_cycle_ms"][name]
         assert _number(cyc["p50"]) and _number(cyc["p95"]) and cyc["p95"] >= cyc["p50"] > 0
+        assert cyc["fmm_corridor"] is False
         assert _number(data["offline_s"][name]) and data["offline_s"][name] > 0
+    corridor = data["planning_cycle_ms"]["large_fmm_corridor"]
+    assert corridor["fmm_corridor"] is True and corridor["p95"] >= corridor["p50"] > 0
     rtf = data["realtime_factor"]
     assert _number(rtf["inprocess"]) and rtf["inprocess"] > 0
     assert _number(rtf["distributed"]) and rtf["distributed"] > 0

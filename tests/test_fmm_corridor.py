@@ -71,9 +71,9 @@ def test_a_wall_thinner_than_a_coarse_cell_falls_back_to_the_whole_window(monkey
 
     monkeypatch.setattr(fmm_path, "_corridor_plan", recording)
     fmm_path._LAST_FRONT.clear()
-    whole = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0, corridor=False)
+    whole = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0)
     fmm_path._LAST_FRONT.clear()
-    fast = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0)
+    fast = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0, corridor=True)
     fmm_path._LAST_FRONT.clear()
     assert results and all(r is None for r in results)  # tried, and refused
     assert fast.cost_s == whole.cost_s
@@ -101,9 +101,9 @@ def test_corridor_plan_on_random_worlds(seed, monkeypatch):
     monkeypatch.setattr(fmm_path, "_corridor_plan", lambda *a, **k: used.append(1) or real(*a, **k))
 
     fmm_path._LAST_FRONT.clear()
-    whole = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0, corridor=False)
+    whole = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0)
     fmm_path._LAST_FRONT.clear()
-    fast = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0)
+    fast = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0, corridor=True)
     fmm_path._LAST_FRONT.clear()
     assert used  # the corridor was tried
     assert fast.cost_s >= whole.cost_s - 1e-9  # it only removes routes

@@ -7,8 +7,8 @@
   build or CPU may round a transcendental function differently.
 - The shortcuts taken by `common.planning.fmm_path` and `common.planning.high_level` give exactly
   what the long way gives, on random inputs. The one approximation, the coarse corridor of fresh
-  fronts on big windows (`MissionConfig.fmm_corridor`), is off in the large pin and checked for
-  closeness against it (its own tests: tests/test_fmm_corridor.py).
+  fronts on big windows (`MissionConfig.fmm_corridor`, off by default), is checked for closeness
+  against the large pin (its own tests: tests/test_fmm_corridor.py).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ PINNED = {
         "5ee64474cd81ce9e07cd8afdbdc33c454a8183ee8552ae405ed1659aebcbcdb4",
     ),
     "large_seed1_40s": (  # the exact planner: the corridor is the one approximation (test below)
-        dict(map="large", seed=1, max_time_s=40.0, fmm_corridor=False),
+        dict(map="large", seed=1, max_time_s=40.0),
         dict(monitored_ratio=0.196228, path_length_m=14.2177, steps=400, end_reason="timeout"),
         "4f7b873e78a53fc07b47cd25d4cc57ab1991ba634c84d34b192e7c75a190a47b",
     ),
@@ -58,7 +58,7 @@ def test_pinned_mission_is_bit_identical(name):
 
 
 def test_corridor_mission_keeps_the_pinned_summary_and_nearly_the_trajectory():
-    """The coarse corridor (`fmm_path.corridor_mask`, on by default) is the one speed-up that may move
+    """The coarse corridor (`fmm_path.corridor_mask`, `--fmm-corridor`) is the one speed-up that may move
     the robot: on the pinned `large` mission it keeps the summary and stays within 5 cm of the exact
     trajectory (the exact one is pinned above)."""
     kw, fields, _ = PINNED["large_seed1_40s"]

@@ -788,7 +788,7 @@ def plan_path(
     order: int = 2,
     window_margin_m: float | None = None,
     band: bool = True,
-    corridor: bool = True,
+    corridor: bool = False,
 ) -> PathPlan:
     """Travel time from the goal over ``speed`` and its descent from the start; ends at ``goal_xy``.
 
@@ -804,7 +804,7 @@ def plan_path(
     grown without running the FMM on it, and a banded front on the whole window that ran out of
     cells (`_exhausted`) is not run again without band.
 
-    ``corridor`` (default, with ``band``): a fresh front on a window of at least
+    ``corridor`` (off by default; with ``band``): a fresh front on a window of at least
     `_CORRIDOR_MIN_CELLS` cells runs only in the corridor of `corridor_mask` (coarse routes within
     10 % of the coarse best) when that corridor is at most `_CORRIDOR_SHARE` of what a banded front
     would flood; later calls reuse it for the new speed in the same corridor. When the corridor
