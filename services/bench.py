@@ -11,7 +11,7 @@ JSON's keys and types). What is measured:
 - ``realtime_factor.inprocess``: simulated / wall time of `run_mission` on ``small`` with 25 people;
   ``realtime_factor.distributed``: the same mission and seed through `mada up` (four service processes
   over Zenoh in lockstep), wall time from the simulator's summary; ``mission_wall_s`` has both walls
-  and their ratio distributed / in-process.
+  and their ratio distributed / in-process on the same seed (the first).
 - ``rss_mb.<service>``: peak resident memory (``VmHWM`` of ``/proc/<pid>/status``, polled while the
   processes run) of each process of a `mada up` run on ``large``.
 - ``scaling``: the ``large`` map resampled at 0.1, 0.05 and 0.025 m (`resample_grid`), each with the
@@ -220,6 +220,7 @@ def bench_mission(map_name: str, people: int, seeds: list[int], seconds: float) 
     return {
         "realtime_factor": round(statistics.median(factors), 2),
         "wall_s": round(statistics.median(walls), 2),
+        "wall_s_by_seed": {str(s): round(w, 3) for s, w in zip(seeds, walls, strict=True)},
         "seeds": seeds,
         "sim_seconds": seconds,
     }
@@ -401,12 +402,14 @@ def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool) -> int:
     d = bench_distributed("small", 25, seeds[0], mission_s, timeout_s=600.0 if quick else 3600.0)
     if d["wall_s"] is None:
         say(f"mada up failed: {d.get('error', '')}")
-    ratio = round(d["wall_s"] / m["wall_s"], 2) if d["wall_s"] and m["wall_s"] else None
+    same_seed = m["wall_s_by_seed"][str(seeds[0])]  # the distributed run's seed: a pair of one mission
+    ratio = round(d["wall_s"] / same_seed, 2) if d["wall_s"] and same_seed else None
     out["realtime_factor"] = {"inprocess": m["realtime_factor"], "distributed": d["realtime_factor"]}
     out["mission_wall_s"] = {
         "inprocess": m["wall_s"],
         "distributed": d["wall_s"],
-        "distributed_over_inprocess": ratio,
+        "distributed_over_inprocess": ratio,  # same seed (seeds[0]) in both
+        "inprocess_same_seed": same_seed,
         "distributed_total_with_startup": d["total_wall_s"],
         "sim_seconds": mission_s,
         "people": 25,
