@@ -482,7 +482,6 @@ class DynamicAreaBuilder:
             polys, members = self._merge(polys, members)
             self._merge_memo = (*merge_in, tuple(polys), tuple(tuple(m) for m in members))
 
-
         # 4: rasterise (cached), density, visibility.
         alive = [t for t in tracks if t.alive]
         apos = np.array([t.position_xy for t in alive]).reshape(-1, 2)

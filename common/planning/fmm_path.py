@@ -599,9 +599,9 @@ def corridor_mask(F: np.ndarray, src: np.ndarray, start_rc: np.ndarray, *, resol
     0, so a coarse cell is passable when any of its cells is: no passage closes; a wall thinner than
     a coarse cell may open, and then the fine front in the corridor misses the start and
     `plan_path` runs the whole window; C-space walls are the wall plus the robot radius on each
-    side, 8 cells and more at 0.05 m). A coarse cell is in
-    when T from the goal plus T from the start is within the slack of the best (two coarse FMMs),
-    and the set is grown by ``grow`` coarse cells.
+    side, 8 cells and more at 0.05 m). A coarse cell is in when T from the goal plus T from the
+    start is within the slack of the best (two coarse FMMs), and the set is grown by ``grow``
+    coarse cells.
     """
     h, w = F.shape
     k = int(block)
@@ -677,13 +677,7 @@ def _in_corridor(F: np.ndarray, win: tuple[int, int, int, int], corridor: tuple[
                  ) -> np.ndarray:
     """The window speed ``F`` (map rows win[0]:win[1], cols win[2]:win[3]) kept in the corridor only."""
     q0, p0, mask = corridor
-    keep = np.zeros(F.shape, dtype=bool)
-    n0, _, m0, _ = win
-    hm, wm = mask.shape
-    r0, r1 = max(n0, q0), min(n0 + F.shape[0], q0 + hm)
-    c0, c1 = max(m0, p0), min(m0 + F.shape[1], p0 + wm)
-    if r0 < r1 and c0 < c1:
-        keep[r0 - n0:r1 - n0, c0 - m0:c1 - m0] = mask[r0 - q0:r1 - q0, c0 - p0:c1 - p0]
+    keep = _values_in(mask, (q0, q0 + mask.shape[0], p0, p0 + mask.shape[1]), win) > 0
     return np.where(keep, F, 0.0)
 
 
@@ -838,7 +832,7 @@ def plan_path(
             if cache:
                 front = _LAST_FRONT[0] if _LAST_FRONT else None
                 if front is not None and front.key == key:
-                    corr = getattr(front, "corridor", None)
+                    corr = front.corridor
                     eff = sub if corr is None else _in_corridor(sub, win, corr)
                     reused = _from_front(front, win, eff, start, grid=grid, speed=speed)
             planned = None
