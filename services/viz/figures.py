@@ -23,17 +23,25 @@ def _extent(grid: GridMap) -> tuple[float, float, float, float]:
 
 
 def _base_image(grid: GridMap) -> np.ndarray:
-    img = np.full((*grid.shape, 3), 0.75)
-    img[grid.free] = 1.0
-    img[grid.occupied] = 0.15
+    """float32 RGBA [H, W, 4], opaque: unknown grey, free white, occupied dark.
+
+    float32 RGBA because that is what matplotlib resamples: it turns RGB or uint8 images into a
+    float64 (or float32) RGBA copy first. On `large` (772k cells) a float64 RGB image took the end of
+    a mission's figure to ~140 MB over the planner's steady state, past its 400 MB budget (issue 4).
+    Colours go in with ``img[mask, :3] = colour``.
+    """
+    img = np.full((*grid.shape, 4), 0.75, dtype=np.float32)
+    img[..., 3] = 1.0
+    img[grid.free, :3] = 1.0
+    img[grid.occupied, :3] = 0.15
     return img
 
 
 def _partition_colours(labels: np.ndarray) -> np.ndarray:
     rng = np.random.default_rng(7)
     n = int(labels.max()) + 1 if labels.size and labels.max() >= 0 else 0
-    palette = rng.uniform(0.55, 0.95, size=(max(n, 1), 3))
-    out = np.zeros((*labels.shape, 3))
+    palette = rng.uniform(0.55, 0.95, size=(max(n, 1), 3)).astype(np.float32)
+    out = np.zeros((*labels.shape, 3), dtype=np.float32)
     ok = labels >= 0
     out[ok] = palette[labels[ok]]
     return out
@@ -51,8 +59,8 @@ def offline_figure(plan: OfflinePlan, path: Path, *, title: str = "") -> None:
     img = _base_image(grid)
     colours = _partition_colours(parts.labels)
     ok = parts.labels >= 0
-    img[ok] = colours[ok]
-    img[_boundaries(parts.labels)] = (0.35, 0.35, 0.35)
+    img[ok, :3] = colours[ok]
+    img[_boundaries(parts.labels), :3] = (0.35, 0.35, 0.35)
     fig, ax = _figure(grid)
     ax.imshow(img, origin="lower", extent=_extent(grid), interpolation="nearest")
     pts = parts.points_xy
@@ -78,9 +86,11 @@ def mission_figure(
 ) -> None:
     grid = plan.grid
     img = _base_image(grid)
-    img[target & ~observed] = (0.55, 0.85, 0.55)  # unseen: green, as in the paper's figures
-    img[target & discarded & ~observed] = (0.85, 0.8, 0.45)  # discarded (occluded too long)
-    img[_boundaries(plan.partitions.labels)] = (0.8, 0.8, 0.8)
+    unseen = target & ~observed
+    img[unseen, :3] = (0.55, 0.85, 0.55)  # unseen: green, as in the paper's figures
+    img[unseen & discarded, :3] = (0.85, 0.8, 0.45)  # discarded (occluded too long)
+    del unseen
+    img[_boundaries(plan.partitions.labels), :3] = (0.8, 0.8, 0.8)
     fig, ax = _figure(grid)
     ax.imshow(img, origin="lower", extent=_extent(grid), interpolation="nearest")
     if len(track_points_xy):
