@@ -13,7 +13,7 @@ from test_perception_support import cast_scan, room_grid
 from common.errors import ConfigError
 from common.geometry import Pose2D
 from common.grid import GridMap
-from common.perception.visibility import ObservedMap, VisibleRegion, visible_region
+from common.perception.visibility import CastRegion, ObservedMap, VisibleRegion, cast_region, visible_region
 from common.scan import LaserScan
 
 
@@ -190,3 +190,49 @@ def test_observed_never_decreases_and_visible_cells_are_free_within_range(poses,
         assert om.observed_count == before + n
         assert (om.observed >= prev).all()
         prev = om.observed.copy()
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    poses=st.lists(
+        st.tuples(st.floats(0.3, 5.6), st.floats(0.3, 3.6), st.floats(-math.pi, math.pi)),
+        min_size=1,
+        max_size=4,
+    ),
+    range_m=st.floats(0.5, 8.0),
+    fov=st.sampled_from([2 * math.pi, 1.5 * math.pi, math.pi]),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_cast_region_asked_cell_by_cell_equals_the_whole_box(poses, range_m, fov, seed):
+    """`cast_region` evaluates only the cells asked about; each must get exactly the value of the
+    whole-box `visible_region`, and the observed map must come out the same either way."""
+    grid = room_grid(40, 60, 0.1, boxes=[(15, 25, 25, 30), (5, 8, 40, 52)])
+    rng = np.random.default_rng(seed)
+    target = grid.free & (rng.random(grid.shape) < 0.8)
+    lazy_map, whole_map = ObservedMap(grid, target), ObservedMap(grid, target)
+    for px, py, yaw in poses:
+        pose = Pose2D(px, py, yaw)
+        if not grid.is_free_point(pose.xy):
+            continue
+        people = [tuple(p) for p in rng.uniform((0.5, 0.5), (5.5, 3.5), (3, 2))]
+        scan = cast_scan(grid, pose, n_beams=361, fov_rad=fov, discs_xy=people)
+        whole = visible_region(scan, pose, grid=grid, range_m=range_m)
+        lazy = cast_region(scan, pose, grid=grid, range_m=range_m)
+        assert isinstance(lazy, CastRegion) and (lazy.rows, lazy.cols) == (whole.rows, whole.cols)
+        # the observed map first, as the perception does: only the unobserved target is evaluated
+        np.testing.assert_array_equal(lazy_map.update_cells(lazy), whole_map.update_cells(whole))
+        assert lazy._mask is None  # nothing asked for the whole box
+        h, w = whole.mask.shape
+        r, c = rng.integers(0, h, 500), rng.integers(0, w, 500)
+        np.testing.assert_array_equal(lazy.visible_at(r, c), whole.mask[r, c])
+        cells = rng.integers(-3, (43, 63), (200, 2))
+        np.testing.assert_array_equal(lazy.contains_cells(cells), whole.contains_cells(cells))
+        box = rng.random((12, 15)) < 0.5
+        r0, c0 = int(rng.integers(-5, 40)), int(rng.integers(-5, 60))
+        rows, cols = slice(r0, r0 + 12), slice(c0, c0 + 15)
+        if r0 >= 0 and c0 >= 0:
+            assert lazy.count_in(rows, cols, box) == whole.count_in(rows, cols, box)
+        np.testing.assert_array_equal(lazy.mask, whole.mask)
+    np.testing.assert_array_equal(lazy_map.observed, whole_map.observed)
+    np.testing.assert_array_equal(lazy_map.remaining, whole_map.remaining)
+    assert lazy_map.observed_count == whole_map.observed_count

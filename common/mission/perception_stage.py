@@ -16,7 +16,7 @@ from common.offline.plan import OfflinePlan
 from common.perception.detection import DetectionConfig, detect_obstacles
 from common.perception.dynamic_areas import DynamicAreaBuilder, DynamicAreaConfig
 from common.perception.tracking import Tracker, TrackerConfig
-from common.perception.visibility import ObservedMap, visible_region
+from common.perception.visibility import ObservedMap, cast_region
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ class PerceptionStage:
         if on_points is not None:
             on_points(points)
 
-        region = visible_region(scan, pose, grid=grid, range_m=self._cfg.visibility_range_m)
+        region = cast_region(scan, pose, grid=grid, range_m=self._cfg.visibility_range_m)
         new_flat = self.observed.update_cells(region)
 
         tracks = self._tracker.update(detections, stamp_s=stamp, region=region)

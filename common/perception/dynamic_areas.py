@@ -46,7 +46,7 @@ from shapely.geometry.base import BaseGeometry
 from common.errors import ConfigError
 from common.grid import GridMap
 from common.perception.tracking import Track
-from common.perception.visibility import VisibleRegion
+from common.perception.visibility import CastRegion, VisibleRegion
 
 __all__ = [
     "MEMORY_MODES",
@@ -450,7 +450,7 @@ class DynamicAreaBuilder:
         return polys, members
 
     # -- main entry -----------------------------------------------------------------
-    def update(self, tracks, *, region: VisibleRegion) -> tuple[DynamicArea, ...]:
+    def update(self, tracks, *, region: VisibleRegion | CastRegion) -> tuple[DynamicArea, ...]:
         """Alg. 3 lines 4-7 plus merging, density and the memory mode; areas sorted by id."""
         cfg, grid = self.cfg, self.grid
         self._cycle += 1

@@ -31,7 +31,7 @@ import numpy as np
 
 from common.errors import ConfigError
 from common.perception.detection import Detections
-from common.perception.visibility import VisibleRegion
+from common.perception.visibility import CastRegion, VisibleRegion
 
 __all__ = ["Track", "Tracker", "TrackerConfig"]
 
@@ -164,7 +164,9 @@ class Tracker:
     def tracks(self) -> tuple[Track, ...]:
         return tuple(s.snapshot() for s in self._tracks)
 
-    def update(self, detections: Detections, *, stamp_s: float, region: VisibleRegion) -> tuple[Track, ...]:
+    def update(
+        self, detections: Detections, *, stamp_s: float, region: VisibleRegion | CastRegion
+    ) -> tuple[Track, ...]:
         """Associate this scan's detections; return every track (alive and dead), by id."""
         cfg = self.cfg
         stamp = float(stamp_s)
@@ -193,7 +195,7 @@ class Tracker:
 
         if alive and not matched_trk.all():
             lost = [s for s, m in zip(alive, matched_trk, strict=True) if not m]
-            seen = region.contains_xy(np.array([s.pos for s in lost])) if region.mask.size else None
+            seen = None if region.is_empty else region.contains_xy(np.array([s.pos for s in lost]))
             for i, s in enumerate(lost):
                 if seen is not None and seen[i]:
                     s.missed += 1

@@ -28,7 +28,7 @@ from common.geometry import Pose2D
 from common.grid import GridMap
 from common.scan import LaserScan
 
-__all__ = ["ObservedMap", "VisibleRegion", "visible_region"]
+__all__ = ["CastRegion", "ObservedMap", "VisibleRegion", "cast_region", "visible_region"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -87,14 +87,19 @@ class VisibleRegion:
         out[self.rows, self.cols] = self.mask
         return out
 
+    @property
+    def is_empty(self) -> bool:
+        """Whether the bounding box holds no cell."""
+        return self.mask.size == 0
+
+    def visible_at(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Bool [N]: visibility of the bbox cells (r, c) (bbox-relative, in range)."""
+        return self.mask[r, c]
+
     def contains_cells(self, cells_rc: np.ndarray) -> np.ndarray:
         """Bool [N]: is each (row, col) cell visible."""
-        rc = np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2)
-        r = rc[:, 0] - self.rows.start
-        c = rc[:, 1] - self.cols.start
-        h, w = self.mask.shape
-        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-        out = np.zeros(rc.shape[0], dtype=bool)
+        r, c, inside = _in_box(self, cells_rc)
+        out = np.zeros(r.shape[0], dtype=bool)
         out[inside] = self.mask[r[inside], c[inside]]
         return out
 
@@ -129,6 +134,20 @@ def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: flo
     """The free cells in line of sight of the laser within ``range_m`` (x_v of Sec. 5.1).
 
     ``pose`` is the robot pose in the map frame; the laser pose is ``scan.laser_pose(pose)``.
+    The whole bounding box is evaluated; `cast_region` evaluates only the cells asked for.
+    """
+    return cast_region(scan, pose, grid=grid, range_m=range_m).materialise()
+
+
+def cast_region(
+    scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: float
+) -> CastRegion | VisibleRegion:
+    """`visible_region`, evaluated only at the cells its users ask about (`CastRegion`).
+
+    The perception asks about the target cells not yet observed, a few track positions and the
+    dynamic areas' cells: late in a mission a small part of the bounding box, which costs the
+    whole-box evaluation most of a millisecond a step on `small`. Each cell gets exactly the value
+    `visible_region` gives it (the same float32 operations, element by element).
     """
     if not (math.isfinite(range_m) and range_m > 0):
         raise ConfigError(f"visibility range must be a positive number of metres, got {range_m!r}")
@@ -156,9 +175,6 @@ def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: flo
     # Offsets of the bbox cell centres from the laser, metres along the grid axes.
     ex = ((np.arange(c0, c1, dtype=np.float32) + np.float32(0.5)) - np.float32(g[0])) * np.float32(res)
     ey = ((np.arange(r0, r1, dtype=np.float32) + np.float32(0.5)) - np.float32(g[1])) * np.float32(res)
-    EX = ex[None, :]
-    EY = ey[:, None]
-    dist = np.sqrt(EX * EX + EY * EY)  # [h, w] float32
 
     full_circle = inc * n >= _TWO_PI - 1e-9
     # Bearings are measured from the centre of the sweep so that atan2's branch cut lies
@@ -166,15 +182,6 @@ def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: flo
     # field of view is 0 <= k < n.
     span = inc * n
     centre_grid = lp.yaw_rad + a0 - 0.5 * inc + 0.5 * span - grid.origin_yaw_rad
-    cs, sn = np.float32(math.cos(centre_grid)), np.float32(math.sin(centre_grid))
-    RX = cs * EX + sn * EY
-    RY = cs * EY - sn * EX
-    k = np.arctan2(RY, RX)
-    k *= np.float32(1.0 / inc)
-    k += np.float32(0.5 * n)
-    frac = k - np.float32(0.5)
-    fl = np.floor(frac)
-    lo = fl.astype(np.int32)  # beam at or before the bearing
     # Between two beams the free range is interpolated when the two returns are close (a wall
     # seen at a grazing angle), and is the nearer one at an occluding edge (a person in front of
     # a far wall): |a - b| <= 0.1 max(a, b) + 0.1 m counts as close.
@@ -185,22 +192,122 @@ def visible_region(scan: LaserScan, pose: Pose2D, *, grid: GridMap, range_m: flo
         t_a, t_b = free[np.clip(idx, 0, n - 1)], free[np.clip(idx + 1, 0, n - 1)]
     t_a, t_b = t_a.astype(np.float32), t_b.astype(np.float32)
     smooth = np.abs(t_a - t_b) <= 0.1 * np.maximum(t_a, t_b) + 0.1
-    frac -= fl
-    np.clip(lo, -1, n, out=lo)
-    lo += 1
     # per gap between beams: limit = base + slope * frac, i.e. a + (b - a) frac where the two returns
     # are close and min(a, b) + 0 frac (exactly min(a, b)) at an occluding edge
     base = np.where(smooth, t_a, np.minimum(t_a, t_b)).astype(np.float32)
     slope = np.where(smooth, t_b - t_a, np.float32(0.0)).astype(np.float32)
-    limit = np.take(slope, lo)
+    beams = _Beams(
+        n=n, full_circle=bool(full_circle), cs=np.float32(math.cos(centre_grid)),
+        sn=np.float32(math.sin(centre_grid)), inv_inc=np.float32(1.0 / inc), half_n=np.float32(0.5 * n),
+        base=base, slope=slope, half_res=np.float32(0.5 * res), range_m=np.float32(range_m),
+    )
+    return CastRegion(slice(r0, r1), slice(c0, c1), ex, ey, grid.free[r0:r1, c0:c1], beams, grid)
+
+
+@dataclass(frozen=True, eq=False)
+class _Beams:
+    """What a cell's visibility needs from the scan (see `_visible`)."""
+
+    n: int  # beams
+    full_circle: bool
+    cs: np.float32  # cos, sin of the sweep's centre bearing (grid frame)
+    sn: np.float32
+    inv_inc: np.float32  # 1 / beam increment
+    half_n: np.float32  # 0.5 n
+    base: np.ndarray  # float32 [n + 2]: free range at the gap's lower beam (see `cast_region`)
+    slope: np.ndarray  # float32 [n + 2]: its change over the gap
+    half_res: np.float32
+    range_m: np.float32
+
+
+def _visible(EX: np.ndarray, EY: np.ndarray, free: np.ndarray, b: _Beams) -> np.ndarray:
+    """Bool: visible cells at offsets (EX, EY) from the laser (metres, grid axes; broadcast) that are
+    free in the map. Element by element, so a cell gets the same value whatever else is evaluated."""
+    dist = np.sqrt(EX * EX + EY * EY)  # float32
+    RX = b.cs * EX + b.sn * EY
+    RY = b.cs * EY - b.sn * EX
+    k = np.arctan2(RY, RX)
+    k *= b.inv_inc
+    k += b.half_n
+    frac = k - np.float32(0.5)
+    fl = np.floor(frac)
+    lo = fl.astype(np.int32)  # beam at or before the bearing
+    frac -= fl
+    np.clip(lo, -1, b.n, out=lo)
+    lo += 1
+    limit = np.take(b.slope, lo)
     limit *= frac
-    limit += np.take(base, lo)
-    limit += np.float32(0.5 * res)
-    np.minimum(limit, np.float32(range_m), out=limit)
-    mask = (dist <= limit) & grid.free[r0:r1, c0:c1]
-    if not full_circle:
-        mask &= (k >= 0) & (k < np.float32(n))
-    return VisibleRegion(slice(r0, r1), slice(c0, c1), mask, grid)
+    limit += np.take(b.base, lo)
+    limit += b.half_res
+    np.minimum(limit, b.range_m, out=limit)
+    mask = (dist <= limit) & free
+    if not b.full_circle:
+        mask &= (k >= 0) & (k < np.float32(b.n))
+    return mask
+
+
+class CastRegion:
+    """x_v of one scan, evaluated cell by cell on demand: the interface of `VisibleRegion` that the
+    perception uses (``rows``, ``cols``, `visible_at`, `count_in`, `contains_cells`, `contains_xy`),
+    and ``mask`` (the whole bounding box, computed once when first asked for)."""
+
+    def __init__(self, rows: slice, cols: slice, ex: np.ndarray, ey: np.ndarray, free: np.ndarray,
+                 beams: _Beams, grid: GridMap) -> None:
+        self.rows, self.cols, self.grid = rows, cols, grid
+        self._ex, self._ey, self._free, self._beams = ex, ey, free, beams
+        self._mask: np.ndarray | None = None
+
+    is_empty = False  # a cast region has a non-empty bounding box
+
+    @property
+    def mask(self) -> np.ndarray:
+        if self._mask is None:
+            m = _visible(self._ex[None, :], self._ey[:, None], self._free, self._beams)
+            m.setflags(write=False)
+            self._mask = m
+        return self._mask
+
+    def materialise(self) -> VisibleRegion:
+        return VisibleRegion(self.rows, self.cols, self.mask, self.grid)
+
+    @property
+    def count(self) -> int:
+        return int(np.count_nonzero(self.mask))
+
+    def visible_at(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Bool [N]: visibility of the bbox cells (r, c) (bbox-relative, in range)."""
+        if self._mask is not None:
+            return self._mask[r, c]
+        return _visible(self._ex[c], self._ey[r], self._free[r, c], self._beams)
+
+    def contains_cells(self, cells_rc: np.ndarray) -> np.ndarray:
+        """Bool [N]: is each (row, col) cell visible."""
+        r, c, inside = _in_box(self, cells_rc)
+        out = np.zeros(r.shape[0], dtype=bool)
+        out[inside] = self.visible_at(r[inside], c[inside])
+        return out
+
+    def contains_xy(self, points_xy: np.ndarray) -> np.ndarray:
+        """Bool [N]: does each world point fall in a visible cell."""
+        return self.contains_cells(self.grid.cells_from_points(points_xy))
+
+    def count_in(self, rows: slice, cols: slice, mask: np.ndarray) -> int:
+        """How many cells of another bbox mask (absolute slices) are visible."""
+        ro = _slice_overlap(self.rows, rows)
+        co = _slice_overlap(self.cols, cols)
+        if ro is None or co is None:
+            return 0
+        r, c = np.nonzero(mask[ro[1], co[1]])
+        return int(np.count_nonzero(self.visible_at(r + ro[0].start, c + co[0].start)))
+
+
+def _in_box(region, cells_rc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bbox-relative (row, col) of absolute cells and whether each lies in the region's bbox."""
+    rc = np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2)
+    r = rc[:, 0] - region.rows.start
+    c = rc[:, 1] - region.cols.start
+    h, w = region.rows.stop - region.rows.start, region.cols.stop - region.cols.start
+    return r, c, (r >= 0) & (r < h) & (c >= 0) & (c < w)
 
 
 class ObservedMap:
@@ -260,32 +367,33 @@ class ObservedMap:
         """Observed target cells / target cells (1.0 for an empty target)."""
         return self._n_observed_target / self._n_target if self._n_target else 1.0
 
-    def update(self, region: VisibleRegion) -> int:
+    def update(self, region: VisibleRegion | CastRegion) -> int:
         """Mark the region's cells observed; return the number of newly observed target cells."""
-        if region.mask.size == 0:
-            return 0
-        obs = self._observed[region.rows, region.cols]
-        new = region.mask & self._target[region.rows, region.cols] & ~obs
-        n_new = int(np.count_nonzero(new))
-        if n_new:
-            obs |= new
-            self._remaining[region.rows, region.cols] &= ~new
-            self._n_observed_target += n_new
-        return n_new
+        return int(self._observe(region)[0].size)
 
-    def update_cells(self, region: VisibleRegion) -> np.ndarray:
+    def update_cells(self, region: VisibleRegion | CastRegion) -> np.ndarray:
         """Like `update`, but return the newly observed target cells as flat indices (int64)."""
-        if region.mask.size == 0:
+        r, c = self._observe(region)
+        if r.size == 0:
             return np.zeros(0, dtype=np.int64)
-        obs = self._observed[region.rows, region.cols]
-        new = region.mask & self._target[region.rows, region.cols] & ~obs
-        r, c = np.nonzero(new)
-        if r.size:
-            obs |= new
-            self._remaining[region.rows, region.cols] &= ~new
-            self._n_observed_target += int(r.size)
         flat = np.ravel_multi_index((r + region.rows.start, c + region.cols.start), self.grid.shape)
         return flat.astype(np.int64)
+
+    def _observe(self, region: VisibleRegion | CastRegion) -> tuple[np.ndarray, np.ndarray]:
+        """Mark the newly observed target cells; their bbox-relative (rows, cols), row-major. Only
+        the target cells not yet observed are asked about (a `CastRegion` evaluates just those)."""
+        if region.is_empty:
+            return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+        obs = self._observed[region.rows, region.cols]
+        r, c = np.nonzero(self._target[region.rows, region.cols] & ~obs)
+        if r.size:
+            seen = region.visible_at(r, c)
+            r, c = r[seen], c[seen]
+        if r.size:
+            obs[r, c] = True
+            self._remaining[region.rows, region.cols][r, c] = False
+            self._n_observed_target += int(r.size)
+        return r, c
 
     def mark_observed(self, cells_flat: np.ndarray) -> int:
         """Mark cells (flat indices) observed, e.g. from another process's delta; return the new count."""
