@@ -219,9 +219,17 @@ def test_cast_region_asked_cell_by_cell_equals_the_whole_box(poses, range_m, fov
         whole = visible_region(scan, pose, grid=grid, range_m=range_m)
         lazy = cast_region(scan, pose, grid=grid, range_m=range_m)
         assert isinstance(lazy, CastRegion) and (lazy.rows, lazy.cols) == (whole.rows, whole.cols)
-        # the observed map first, as the perception does: only the unobserved target is evaluated
+        # the observed map first, as the perception does: only the unobserved target is evaluated,
+        # cell by cell when it is at most half the box
+        asked = int(np.count_nonzero((lazy_map.target & ~lazy_map.observed)[lazy.rows, lazy.cols]))
         np.testing.assert_array_equal(lazy_map.update_cells(lazy), whole_map.update_cells(whole))
-        assert lazy._mask is None  # nothing asked for the whole box
+        assert (lazy._mask is None) == (asked <= 0.5 * whole.mask.size)
+        if lazy._mask is None:  # the overlap rectangle of an area, evaluated alone
+            box0 = rng.random((9, 11)) < 0.6
+            r0, c0 = lazy.rows.start + 2, lazy.cols.start
+            rr, cc = slice(r0, r0 + 9), slice(c0, c0 + 11)
+            assert lazy.count_in(rr, cc, box0) == whole.count_in(rr, cc, box0)
+            assert lazy._mask is None
         h, w = whole.mask.shape
         r, c = rng.integers(0, h, 500), rng.integers(0, w, 500)
         np.testing.assert_array_equal(lazy.visible_at(r, c), whole.mask[r, c])

@@ -246,6 +246,9 @@ def _visible(EX: np.ndarray, EY: np.ndarray, free: np.ndarray, b: _Beams) -> np.
     return mask
 
 
+_GATHER_SHARE = 0.5  # cells gathered one by one cost ~2x a cell of the whole box (numpy, float32)
+
+
 class CastRegion:
     """x_v of one scan, evaluated cell by cell on demand: the interface of `VisibleRegion` that the
     perception uses (``rows``, ``cols``, `visible_at`, `count_in`, `contains_cells`, `contains_xy`),
@@ -275,10 +278,11 @@ class CastRegion:
         return int(np.count_nonzero(self.mask))
 
     def visible_at(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """Bool [N]: visibility of the bbox cells (r, c) (bbox-relative, in range)."""
-        if self._mask is not None:
-            return self._mask[r, c]
-        return _visible(self._ex[c], self._ey[r], self._free[r, c], self._beams)
+        """Bool [N]: visibility of the bbox cells (r, c) (bbox-relative, in range). Many cells at once
+        evaluate the whole box instead (cheaper per cell than gathering them), kept for later asks."""
+        if self._mask is None and r.size <= _GATHER_SHARE * self._free.size:
+            return _visible(self._ex[c], self._ey[r], self._free[r, c], self._beams)
+        return self.mask[r, c]
 
     def contains_cells(self, cells_rc: np.ndarray) -> np.ndarray:
         """Bool [N]: is each (row, col) cell visible."""
@@ -297,8 +301,12 @@ class CastRegion:
         co = _slice_overlap(self.cols, cols)
         if ro is None or co is None:
             return 0
-        r, c = np.nonzero(mask[ro[1], co[1]])
-        return int(np.count_nonzero(self.visible_at(r + ro[0].start, c + co[0].start)))
+        if self._mask is not None:
+            vis = self._mask[ro[0], co[0]]
+        else:  # the overlap rectangle only
+            ex, ey = self._ex[None, co[0]], self._ey[ro[0], None]
+            vis = _visible(ex, ey, self._free[ro[0], co[0]], self._beams)
+        return int(np.count_nonzero(vis & mask[ro[1], co[1]]))
 
 
 def _in_box(region, cells_rc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
