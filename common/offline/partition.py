@@ -39,6 +39,7 @@ import numpy as np
 import skfmm
 from scipy import ndimage
 
+from common.cells import nonzero_rc
 from common.errors import ConfigError
 from common.grid import GridMap
 
@@ -169,7 +170,7 @@ def partition_stats(
     if n == 0:
         return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
     index = np.arange(n)
-    rr, cc = np.nonzero(labels >= 0)
+    rr, cc = nonzero_rc(labels >= 0)
     lab = labels[rr, cc]
     counts = np.bincount(lab, minlength=n).astype(np.int64)
     dist = np.hypot(rr - pts[lab, 0], cc - pts[lab, 1]) * resolution_m

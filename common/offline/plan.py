@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
+from common.cells import nonzero_rc
 from common.errors import ConfigError, MapError, StartOccupied
 from common.grid import GridMap
 from common.offline.distance import static_distance_m
@@ -130,7 +131,7 @@ def partition_of(plan: OfflinePlan, point_xy) -> int:
     while True:  # growing windows; a hit at window radius n is the nearest once n >= its distance
         r0, r1, c0, c1 = max(cr - n, 0), min(cr + n + 1, h), max(cc - n, 0), min(cc + n + 1, w)
         win = labels[r0:r1, c0:c1]
-        rr, cc_ = np.nonzero(win >= 0)
+        rr, cc_ = nonzero_rc(win >= 0)
         full = r0 == 0 and c0 == 0 and r1 == h and c1 == w
         if rr.size:
             d2 = (rr + r0 - r) ** 2 + (cc_ + c0 - c) ** 2

@@ -43,6 +43,7 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
+from common.cells import nonzero_rc
 from common.errors import ConfigError
 from common.grid import GridMap
 from common.perception.tracking import Track
@@ -195,7 +196,7 @@ def _raster_convex(grid: GridMap, polygon: BaseGeometry, free_only: bool = True)
 
 
 def _cells_of(rows: slice, cols: slice, mask: np.ndarray) -> np.ndarray:
-    r, c = np.nonzero(mask)
+    r, c = nonzero_rc(mask)
     return np.stack([r + rows.start, c + cols.start], axis=1).astype(np.int32)
 
 

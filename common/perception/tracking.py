@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.cells import nonzero_rc
 from common.errors import ConfigError
 from common.perception.detection import Detections
 from common.perception.visibility import CastRegion, VisibleRegion
@@ -185,7 +186,7 @@ class Tracker:
             dt = np.array([min(stamp - s.last_seen, cfg.max_predict_s) for s in alive])
             pred = np.array([s.pos for s in alive]) + np.array([s.vel for s in alive]) * dt[:, None]
             dist = np.hypot(pred[:, None, 0] - det[None, :, 0], pred[:, None, 1] - det[None, :, 1])
-            ti, di = np.nonzero(dist <= cfg.gate_m)
+            ti, di = nonzero_rc(dist <= cfg.gate_m)
             order = np.argsort(dist[ti, di], kind="stable")
             for t, d in zip(ti[order].tolist(), di[order].tolist(), strict=True):
                 if matched_trk[t] or matched_det[d]:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.cells import nonzero_rc
 from common.errors import ConfigError
 from common.geometry import Pose2D
 from common.grid import GridMap
@@ -393,7 +394,7 @@ class ObservedMap:
         if region.is_empty:
             return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
         obs = self._observed[region.rows, region.cols]
-        r, c = np.nonzero(self._target[region.rows, region.cols] & ~obs)
+        r, c = nonzero_rc(self._target[region.rows, region.cols] & ~obs)
         if r.size:
             seen = region.visible_at(r, c)
             r, c = r[seen], c[seen]

@@ -28,6 +28,7 @@ import numpy as np
 import skfmm
 from scipy import ndimage
 
+from common.cells import nonzero_rc
 from common.errors import GoalUnreachable, PlanningError, StartOccupied
 
 START_SEARCH_M = 1.0  # a masked start is moved to the nearest unmasked cell within this distance
@@ -253,7 +254,7 @@ def _nearest_valid_start(
     c0, c1 = max(c0 - oc, 0), min(c1 - oc, w)
     if r0 >= r1 or c0 >= c1:
         return -1, -1
-    rr, cc = np.nonzero(valid[r0:r1, c0:c1])
+    rr, cc = nonzero_rc(valid[r0:r1, c0:c1])
     if rr.size == 0:
         return -1, -1
     cells = np.stack([rr + (r0 + or_), cc + (c0 + oc)], axis=1)
@@ -494,7 +495,7 @@ def _start_cut_off(
     c0, c1 = max(c0 - oc, 0), min(c1 - oc, ww)
     if r0 >= r1 or c0 >= c1:
         return True
-    rr, cc = np.nonzero(lab[r0:r1, c0:c1] == gid)
+    rr, cc = nonzero_rc(lab[r0:r1, c0:c1] == gid)
     if rr.size == 0:
         return True
     cells = np.stack([rr + (r0 + or_), cc + (c0 + oc)], axis=1)
@@ -717,7 +718,7 @@ def _reuse_bound(front: _Front, win: tuple[int, int, int, int], F: np.ndarray) -
     hb, wb = front.Td.shape
     region = (br - k, br + hb + k, bc - k, bc + wb + k)  # T's box grown by k, map cells
     changed = _values_in(front.F, front.win, region) != _values_in(F, win, region)
-    cr, cc = np.nonzero(changed)
+    cr, cc = nonzero_rc(changed)
     if cr.size == 0:
         return math.inf
     Td = front.Td

@@ -37,6 +37,7 @@ import skfmm
 from scipy import ndimage, sparse
 from scipy.sparse.csgraph import dijkstra
 
+from common.cells import nonzero_rc
 from common.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -412,7 +413,7 @@ class HighLevelPlanner:
         lab = int(self._labels[src])
         if lab >= 0:
             return lab
-        rr, cc = np.nonzero(self._labels >= 0)
+        rr, cc = nonzero_rc(self._labels >= 0)
         i = int(np.argmin((rr - src[0]) ** 2 + (cc - src[1]) ** 2))
         return int(self._labels[rr[i], cc[i]])
 
@@ -476,7 +477,7 @@ class HighLevelPlanner:
         if cfg.visibility_range_m >= self._d_max[p] and comp_ok[xp_goal] and not self._tried[xp_goal]:
             ok = True
             if cfg.static_los_discard:
-                rr, cc = np.nonzero(sub)
+                rr, cc = nonzero_rc(sub)
                 cells = np.stack([rr + box[0].start, cc + box[1].start], axis=1)
                 ok = bool(
                     visible_from(
@@ -491,7 +492,7 @@ class HighLevelPlanner:
             if ok:
                 return self._make_goal(xp_goal, p, "x_p", branch, costs, box, None)
         glab, n_groups = ndimage.label(sub, structure=_EIGHT)
-        rr, cc = np.nonzero(sub)
+        rr, cc = nonzero_rc(sub)
         flat = (rr + box[0].start) * w + (cc + box[1].start)
         gid = glab[rr, cc]
         sizes = np.bincount(gid, minlength=n_groups + 1)
@@ -554,7 +555,7 @@ class HighLevelPlanner:
         """Flat indices of the goal's target cells that still remain."""
         box = g.box
         sub = rem[box] & ((self._labels[box] == g.partition) if g.target is None else g.target)
-        rr, cc = np.nonzero(sub)
+        rr, cc = nonzero_rc(sub)
         return (rr + box[0].start) * self._shape[1] + (cc + box[1].start)
 
     # -- results -----------------------------------------------------------------------------
@@ -590,7 +591,7 @@ def source_cell(grid: Any, robot_xy: np.ndarray, passable: np.ndarray) -> tuple[
         return (r, c)
     k = max(1, math.ceil(_SOURCE_SEARCH_M / float(grid.resolution_m)))
     r0, r1, c0, c1 = max(0, r - k), min(h, r + k + 1), max(0, c - k), min(w, c + k + 1)
-    rr, cc = np.nonzero(passable[r0:r1, c0:c1])
+    rr, cc = nonzero_rc(passable[r0:r1, c0:c1])
     if rr.size == 0:
         return None
     i = int(np.argmin((rr + r0 - r) ** 2 + (cc + c0 - c) ** 2))
