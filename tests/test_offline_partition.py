@@ -13,7 +13,7 @@ from test_offline_support import DOOR_ROWS, WALL_COL, grid_from_occ, rectangles_
 
 from common.errors import ConfigError
 from common.offline.distance import static_distance_m
-from common.offline.partition import find_partition_points, partition_scenario
+from common.offline.partition import find_partition_points, partition_scenario, upwind_steps
 
 
 def _partition(g, floor_m=0.2):
@@ -182,3 +182,19 @@ def test_partition_invariants_on_random_rectangle_rooms(case):
         assert np.all(p.labels[rr[inside], cc[inside]] == k)
         mine = p.labels[rr, cc] == k
         np.testing.assert_allclose(dist[mine].max(), p.d_max_m[k])
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    h=st.integers(1, 30), w=st.integers(1, 30), levels=st.integers(1, 6), seed=st.integers(0, 2**31 - 1),
+)
+def test_upwind_steps_is_the_first_argmin_of_self_and_the_four_neighbours(h, w, levels, seed):
+    """Known answer: the stack-of-five ``argmin`` it replaces, ties included (few levels: many ties)."""
+    rng = np.random.default_rng(seed)
+    time = rng.integers(0, levels, (h, w)).astype(np.float64)
+    time[rng.random((h, w)) < 0.2] = np.inf
+    tp = np.full((h + 2, w + 2), np.inf)
+    tp[1:-1, 1:-1] = time
+    cand = np.stack([time, tp[:-2, 1:-1], tp[2:, 1:-1], tp[1:-1, :-2], tp[1:-1, 2:]])
+    expected = np.array([0, -w, w, -1, 1], dtype=np.intp)[np.argmin(cand, axis=0)]
+    np.testing.assert_array_equal(upwind_steps(time), expected)

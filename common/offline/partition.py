@@ -110,6 +110,23 @@ def find_partition_points(
     return np.asarray(points, dtype=np.int64).reshape(-1, 2), np.asarray(values, dtype=np.float64)
 
 
+def upwind_steps(time: np.ndarray) -> np.ndarray:
+    """intp [H, W]: the flat-index step from each cell to its 4-neighbour of smallest ``time``, 0
+    when none is strictly smaller (self first, then up, down, left, right: the first minimum wins,
+    as ``np.argmin`` over that stack of five, without building it: on a 3M-cell map the stack took
+    120 MB and its strided argmin half a second). Cells outside the map count as ``inf``."""
+    h, w = time.shape
+    tp = np.full((h + 2, w + 2), np.inf)
+    tp[1:-1, 1:-1] = time
+    best = time.copy()
+    step = np.zeros((h, w), dtype=np.intp)
+    for nb, d in ((tp[:-2, 1:-1], -w), (tp[2:, 1:-1], w), (tp[1:-1, :-2], -1), (tp[1:-1, 2:], 1)):
+        better = nb < best
+        np.copyto(best, nb, where=better)
+        step[better] = d
+    return step
+
+
 def label_partitions(
     d_so_m: np.ndarray, free: np.ndarray, points_rc: np.ndarray, *, resolution_m: float, order: int = 2
 ) -> np.ndarray:
@@ -138,10 +155,7 @@ def label_partitions(
 
     # Upwind parent: the 4-neighbour of smallest arrival time; self first, so a neighbour wins only
     # when strictly earlier -> chains strictly decrease -> no cycles.
-    tp = np.full((h + 2, w + 2), np.inf)
-    tp[1:-1, 1:-1] = time
-    cand = np.stack([time, tp[:-2, 1:-1], tp[2:, 1:-1], tp[1:-1, :-2], tp[1:-1, 2:]])
-    step = np.array([0, -w, w, -1, 1], dtype=np.intp)[np.argmin(cand, axis=0)]
+    step = upwind_steps(time)
     idx = np.arange(h * w, dtype=np.intp)
     parent = idx + step.ravel()
     parent[~reached.ravel()] = idx[~reached.ravel()]
