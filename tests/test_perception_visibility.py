@@ -163,15 +163,12 @@ def test_large_map_region_is_large():
     assert reg.count > 150_000  # speed is measured by `mada bench`, not here
 
 
+# robot poses (x, y, yaw) in the 6 x 4 m rooms of these tests
+_POSES = st.tuples(st.floats(0.3, 5.6), st.floats(0.3, 3.6), st.floats(-math.pi, math.pi))
+
+
 @settings(max_examples=25, deadline=None)
-@given(
-    poses=st.lists(
-        st.tuples(st.floats(0.3, 5.6), st.floats(0.3, 3.6), st.floats(-math.pi, math.pi)),
-        min_size=1,
-        max_size=5,
-    ),
-    range_m=st.floats(0.5, 8.0),
-)
+@given(poses=st.lists(_POSES, min_size=1, max_size=5), range_m=st.floats(0.5, 8.0))
 def test_observed_never_decreases_and_visible_cells_are_free_within_range(poses, range_m):
     grid = room_grid(40, 60, 0.1, boxes=[(15, 25, 25, 30)])
     om = ObservedMap(grid, grid.free)
@@ -194,11 +191,7 @@ def test_observed_never_decreases_and_visible_cells_are_free_within_range(poses,
 
 @settings(max_examples=30, deadline=None)
 @given(
-    poses=st.lists(
-        st.tuples(st.floats(0.3, 5.6), st.floats(0.3, 3.6), st.floats(-math.pi, math.pi)),
-        min_size=1,
-        max_size=4,
-    ),
+    poses=st.lists(_POSES, min_size=1, max_size=4),
     range_m=st.floats(0.5, 8.0),
     fov=st.sampled_from([2 * math.pi, 1.5 * math.pi, math.pi]),
     seed=st.integers(0, 2**31 - 1),

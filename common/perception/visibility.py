@@ -43,8 +43,46 @@ def _slice_overlap(a: slice, b: slice) -> tuple[slice, slice] | None:
     return slice(lo - a.start, hi - a.start), slice(lo - b.start, hi - b.start)
 
 
+class _RegionQueries:
+    """What the perception asks of x_v, in terms of `visible_at` and `_box` of the subclass (a
+    region with a stored mask, `VisibleRegion`, or one evaluated on demand, `CastRegion`)."""
+
+    rows: slice
+    cols: slice
+    grid: GridMap | None
+
+    def visible_at(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Bool [N]: visibility of the bbox cells (r, c) (bbox-relative, in range)."""
+        raise NotImplementedError
+
+    def _box(self, rows: slice, cols: slice) -> np.ndarray:
+        """Bool: visibility of a rectangle of the bbox (bbox-relative slices)."""
+        raise NotImplementedError
+
+    def contains_cells(self, cells_rc: np.ndarray) -> np.ndarray:
+        """Bool [N]: is each (row, col) cell visible."""
+        r, c, inside = _in_box(self, cells_rc)
+        out = np.zeros(r.shape[0], dtype=bool)
+        out[inside] = self.visible_at(r[inside], c[inside])
+        return out
+
+    def contains_xy(self, points_xy: np.ndarray) -> np.ndarray:
+        """Bool [N]: does each world point fall in a visible cell."""
+        if self.grid is None:
+            raise ValueError("contains_xy() needs the region's grid")
+        return self.contains_cells(self.grid.cells_from_points(points_xy))
+
+    def count_in(self, rows: slice, cols: slice, mask: np.ndarray) -> int:
+        """How many cells of another bbox mask (absolute slices) are visible."""
+        ro = _slice_overlap(self.rows, rows)
+        co = _slice_overlap(self.cols, cols)
+        if ro is None or co is None:
+            return 0
+        return int(np.count_nonzero(self._box(ro[0], co[0]) & mask[ro[1], co[1]]))
+
+
 @dataclass(frozen=True, eq=False)
-class VisibleRegion:
+class VisibleRegion(_RegionQueries):
     """The visible free cells x_v, stored as a bounding box of the grid and a mask in it.
 
     ``rows``/``cols`` are absolute slices (step 1) into the grid; ``mask`` has shape
@@ -94,29 +132,10 @@ class VisibleRegion:
         return self.mask.size == 0
 
     def visible_at(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """Bool [N]: visibility of the bbox cells (r, c) (bbox-relative, in range)."""
         return self.mask[r, c]
 
-    def contains_cells(self, cells_rc: np.ndarray) -> np.ndarray:
-        """Bool [N]: is each (row, col) cell visible."""
-        r, c, inside = _in_box(self, cells_rc)
-        out = np.zeros(r.shape[0], dtype=bool)
-        out[inside] = self.mask[r[inside], c[inside]]
-        return out
-
-    def contains_xy(self, points_xy: np.ndarray) -> np.ndarray:
-        """Bool [N]: does each world point fall in a visible cell."""
-        if self.grid is None:
-            raise ValueError("contains_xy() needs the region's grid")
-        return self.contains_cells(self.grid.cells_from_points(points_xy))
-
-    def count_in(self, rows: slice, cols: slice, mask: np.ndarray) -> int:
-        """How many cells of another bbox mask (absolute slices) are visible."""
-        ro = _slice_overlap(self.rows, rows)
-        co = _slice_overlap(self.cols, cols)
-        if ro is None or co is None:
-            return 0
-        return int(np.count_nonzero(self.mask[ro[0], co[0]] & mask[ro[1], co[1]]))
+    def _box(self, rows: slice, cols: slice) -> np.ndarray:
+        return self.mask[rows, cols]
 
 
 def _normalised_beams(scan: LaserScan, cap_m: float) -> tuple[float, float, np.ndarray]:
@@ -250,7 +269,7 @@ def _visible(EX: np.ndarray, EY: np.ndarray, free: np.ndarray, b: _Beams) -> np.
 _GATHER_SHARE = 0.5  # cells gathered one by one cost ~2x a cell of the whole box (numpy, float32)
 
 
-class CastRegion:
+class CastRegion(_RegionQueries):
     """x_v of one scan, evaluated cell by cell on demand: the interface of `VisibleRegion` that the
     perception uses (``rows``, ``cols``, `visible_at`, `count_in`, `contains_cells`, `contains_xy`),
     and ``mask`` (the whole bounding box, computed once when first asked for)."""
@@ -285,29 +304,11 @@ class CastRegion:
             return _visible(self._ex[c], self._ey[r], self._free[r, c], self._beams)
         return self.mask[r, c]
 
-    def contains_cells(self, cells_rc: np.ndarray) -> np.ndarray:
-        """Bool [N]: is each (row, col) cell visible."""
-        r, c, inside = _in_box(self, cells_rc)
-        out = np.zeros(r.shape[0], dtype=bool)
-        out[inside] = self.visible_at(r[inside], c[inside])
-        return out
-
-    def contains_xy(self, points_xy: np.ndarray) -> np.ndarray:
-        """Bool [N]: does each world point fall in a visible cell."""
-        return self.contains_cells(self.grid.cells_from_points(points_xy))
-
-    def count_in(self, rows: slice, cols: slice, mask: np.ndarray) -> int:
-        """How many cells of another bbox mask (absolute slices) are visible."""
-        ro = _slice_overlap(self.rows, rows)
-        co = _slice_overlap(self.cols, cols)
-        if ro is None or co is None:
-            return 0
+    def _box(self, rows: slice, cols: slice) -> np.ndarray:
         if self._mask is not None:
-            vis = self._mask[ro[0], co[0]]
-        else:  # the overlap rectangle only
-            ex, ey = self._ex[None, co[0]], self._ey[ro[0], None]
-            vis = _visible(ex, ey, self._free[ro[0], co[0]], self._beams)
-        return int(np.count_nonzero(vis & mask[ro[1], co[1]]))
+            return self._mask[rows, cols]
+        # a rectangle alone (an area's overlap with the bbox)
+        return _visible(self._ex[None, cols], self._ey[rows, None], self._free[rows, cols], self._beams)
 
 
 def _in_box(region, cells_rc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
