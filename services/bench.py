@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import skfmm
 
 from common.grid import GridMap
 from common.maps.scenario import Scenario
@@ -91,6 +92,41 @@ def machine() -> dict:
         "system": platform.system(),
         "loadavg_at_start": load,  # other jobs on the machine inflate every figure
     }
+
+
+def host_probe(repeats: int = 5) -> dict:
+    """Milliseconds (median of ``repeats``) of three fixed workloads that do not depend on this
+    project's code: a Python loop, numpy arithmetic, a scikit-fmm travel time. This VM's speed
+    drifts with its host by 30 % within hours, so a figure means little without the probe taken
+    beside it; two runs compare as their walls over their probes."""
+    rng = np.random.default_rng(0)
+    a = rng.random(1_000_000)
+    phi = np.ones((400, 400))
+    phi[200, 200] = -1.0
+    speed = 0.5 + rng.random((400, 400))
+
+    def python_loop() -> None:
+        x = 0
+        for i in range(300_000):
+            x += i * i
+
+    def numpy_ops() -> None:
+        b = a
+        for _ in range(10):
+            b = np.sqrt(b * b + 1.0) - 0.5
+
+    def fmm() -> None:
+        skfmm.travel_time(phi, speed, dx=0.05)
+
+    out = {}
+    for name, fn in (("python_loop", python_loop), ("numpy", numpy_ops), ("fmm", fmm)):
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append((time.perf_counter() - t0) * 1e3)
+        out[name] = round(statistics.median(times), 2)
+    return out
 
 
 def _pct(values: list[float]) -> dict:
@@ -382,9 +418,10 @@ def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool) -> int:
     scaling_res = (0.1,) if quick else (0.1, 0.05, 0.025)
     scaling_s = 5.0 if quick else 60.0
     out: dict = {"machine": machine() | {"cpu_latency_0us_held": cpu_latency_held}, "quick": quick}
+    out["machine"]["probe_ms_at_start"] = host_probe()
     say = print
     say(f"machine: {out['machine']['cpu']} ({out['machine']['cores']} cores), "
-        f"load {out['machine']['loadavg_at_start']}")
+        f"load {out['machine']['loadavg_at_start']}, probe {out['machine']['probe_ms_at_start']} ms")
 
     out["offline_s"] = {}
     for name in ("small", "large"):
@@ -433,6 +470,9 @@ def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool) -> int:
         say(f"scaling {row['map']} @ {row['resolution_m']} m ({row['cells']} cells): "
             f"offline {row['offline_s']} s, cycle p50 {row['cycle_p50_ms']} ms, p95 {row['cycle_p95_ms']} ms")
 
+    out["machine"]["probe_ms_at_end"] = host_probe()  # the host's drift during the run
+    say(f"probe at the end: {out['machine']['probe_ms_at_end']} ms")
+
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(out, indent=2) + "\n")
@@ -441,4 +481,4 @@ def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool) -> int:
 
 
 __all__ = ["SERVICE_NAMES", "bench_cycle", "bench_distributed", "bench_mission", "bench_offline",
-           "bench_scaling", "machine", "resample_grid", "resampled_setup", "run_bench_command"]
+           "bench_scaling", "host_probe", "machine", "resample_grid", "resampled_setup", "run_bench_command"]

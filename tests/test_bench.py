@@ -53,6 +53,9 @@ def test_bench_quick_writes_the_required_keys(run_mada, tmp_path):
     assert isinstance(mach["cores"], int) and mach["cores"] >= 1
     assert isinstance(mach["python"], str) and mach["python"].count(".") == 2
     assert isinstance(mach["cpu_latency_0us_held"], bool)
+    for when in ("probe_ms_at_start", "probe_ms_at_end"):
+        assert set(mach[when]) == {"python_loop", "numpy", "fmm"}
+        assert all(_number(v) and v > 0 for v in mach[when].values())
 
 
 def _grid(free: np.ndarray, occ: np.ndarray, res: float = 0.05) -> GridMap:
