@@ -237,3 +237,33 @@ def test_cast_region_asked_cell_by_cell_equals_the_whole_box(poses, range_m, fov
     np.testing.assert_array_equal(lazy_map.observed, whole_map.observed)
     np.testing.assert_array_equal(lazy_map.remaining, whole_map.remaining)
     assert lazy_map.observed_count == whole_map.observed_count
+
+
+@settings(max_examples=25, deadline=None)
+@given(pose=_POSES, range_m=st.floats(0.5, 8.0), seed=st.integers(0, 2**31 - 1), lazy_first=st.booleans())
+def test_count_cells_in_counts_each_group_as_count_in_does(pose, range_m, seed, lazy_first):
+    """The dynamic areas' batched visibility count: each group's count equals `count_in` on its mask,
+    for a stored region and a region evaluated on demand, groups in and out of the bounding box."""
+    grid = room_grid(40, 60, 0.1, boxes=[(15, 25, 25, 30)])
+    px, py, yaw = pose
+    if not grid.is_free_point((px, py)):
+        return
+    rng = np.random.default_rng(seed)
+    scan = cast_scan(grid, Pose2D(px, py, yaw), n_beams=361)
+    whole = visible_region(scan, Pose2D(px, py, yaw), grid=grid, range_m=range_m)
+    lazy = cast_region(scan, Pose2D(px, py, yaw), grid=grid, range_m=range_m)
+    if not lazy_first:
+        _ = lazy.mask  # stored before the count
+    masks, groups = [], []
+    for _ in range(int(rng.integers(0, 6))):
+        h, w = int(rng.integers(1, 12)), int(rng.integers(1, 12))
+        r0, c0 = int(rng.integers(-4, 40)), int(rng.integers(-4, 60))
+        m = rng.random((h, w)) < 0.6
+        rr, cc = np.nonzero(m)
+        masks.append((slice(max(r0, 0), r0 + h), slice(max(c0, 0), c0 + w), m[max(-r0, 0):, max(-c0, 0):]))
+        groups.append(np.stack([rr + r0, cc + c0], axis=1))
+    want = [whole.count_in(*m) for m in masks]
+    for reg in (whole, lazy):
+        got = reg.count_cells_in(groups)
+        assert got.dtype == np.int64 and got.shape == (len(groups),)
+        assert got.tolist() == want

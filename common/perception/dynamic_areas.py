@@ -301,6 +301,7 @@ class _Raster:
     mask: np.ndarray  # |A| cells in the bbox
     area_cells: int
     cells_rc: np.ndarray  # buffered by the margin
+    mask_rc: np.ndarray  # int64 [area_cells, 2]: the (row, col) map cells of the mask, read-only
     used: int = field(default=0)
     disc_memo: tuple | None = None  # (disc centres and radii as bytes, their n_do on this raster)
 
@@ -426,7 +427,10 @@ class DynamicAreaBuilder:
             else:
                 cells = _cells_of(rows, cols, mask)
             cells.setflags(write=False)
-            r = _Raster(rows, cols, mask, int(np.count_nonzero(mask)), cells)
+            mr, mc = nonzero_rc(mask)
+            mask_rc = np.stack([mr + rows.start, mc + cols.start], axis=1).astype(np.int64)
+            mask_rc.setflags(write=False)
+            r = _Raster(rows, cols, mask, mr.size, cells, mask_rc)
             self._raster[key] = r
         r.used = self._cycle
         self._raster_obj[id(poly)] = [poly, r, self._cycle]
@@ -487,19 +491,33 @@ class DynamicAreaBuilder:
         alive = [t for t in tracks if t.alive]
         apos = np.array([t.position_xy for t in alive]).reshape(-1, 2)
         avis = np.array([t.visible for t in alive], dtype=bool)
-        discs = {
-            t.track_id: (np.vstack([np.asarray(t.position_xy).reshape(1, 2), preds[t.track_id]]), t.radius_m)
-            for t in alive
-        }
+        alive_by_id = {t.track_id: t for t in alive}
+        discs: dict[int, tuple[np.ndarray, float]] = {}  # the discs of the tracks inside some area
+
+        def disc(tid: int) -> tuple[np.ndarray, float]:
+            d = discs.get(tid)
+            if d is None:
+                t = alive_by_id[tid]
+                centres = np.vstack([np.asarray(t.position_xy).reshape(1, 2), preds[tid]])
+                d = discs[tid] = (centres, t.radius_m)
+            return d
+
         shown, hidden = [], []
         forgotten: list[int] = []
-        for poly, mem in zip(polys, members, strict=True):
-            ras = self._raster_of(poly)
-            inside = shapely.contains_xy(poly, apos[:, 0], apos[:, 1]) if apos.shape[0] else np.zeros(0, bool)
+        rasters = [self._raster_of(poly) for poly in polys]
+        seen = region.count_cells_in([ras.mask_rc for ras in rasters])  # visible cells of each area
+        # which alive track is inside which area: one vectorised predicate for all pairs
+        if apos.shape[0] and polys:
+            geoms = np.array(polys, dtype=object)[:, None]
+            inside_all = shapely.contains_xy(geoms, apos[None, :, 0], apos[None, :, 1])
+        else:
+            inside_all = np.zeros((len(polys), apos.shape[0]), dtype=bool)
+        per_area = zip(polys, members, rasters, seen.tolist(), inside_all, strict=True)
+        for poly, mem, ras, n_seen, inside in per_area:
             obst_ids = sorted(alive[i].track_id for i in np.flatnonzero(inside))
             if obst_ids:
-                d_xy = np.vstack([discs[i][0] for i in obst_ids])
-                d_r = np.concatenate([np.full(discs[i][0].shape[0], discs[i][1]) for i in obst_ids])
+                d_xy = np.vstack([disc(i)[0] for i in obst_ids])
+                d_r = np.concatenate([np.full(disc(i)[0].shape[0], disc(i)[1]) for i in obst_ids])
                 key = (d_xy.tobytes(), d_r.tobytes())  # the count is a function of the raster and the discs
                 if ras.disc_memo is not None and ras.disc_memo[0] == key:
                     n_do = ras.disc_memo[1]
@@ -509,9 +527,7 @@ class DynamicAreaBuilder:
             else:
                 n_do = 0
             area_cells = max(ras.area_cells, 1)
-            in_sight = ras.area_cells > 0 and (
-                region.count_in(ras.rows, ras.cols, ras.mask) > cfg.in_sight_fraction * ras.area_cells
-            )
+            in_sight = ras.area_cells > 0 and n_seen > cfg.in_sight_fraction * ras.area_cells
             has_visible = bool(np.any(inside & avis))
             density = n_do / area_cells
             area = DynamicArea(

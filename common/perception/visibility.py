@@ -19,6 +19,7 @@ Per cell of the bounding box of radius r_v around the laser (vectorised):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,6 +72,16 @@ class _RegionQueries:
         if self.grid is None:
             raise ValueError("contains_xy() needs the region's grid")
         return self.contains_cells(self.grid.cells_from_points(points_xy))
+
+    def count_cells_in(self, groups: Sequence[np.ndarray]) -> np.ndarray:
+        """int64 [G]: how many (row, col) cells (absolute) of each group are visible; one gather for
+        all groups (the same counts as `count_in` on each group's mask, at one call's overhead)."""
+        if not groups:
+            return np.zeros(0, dtype=np.int64)
+        sizes = [g.shape[0] for g in groups]
+        vis = self.contains_cells(np.concatenate(groups))
+        owner = np.repeat(np.arange(len(groups)), sizes)
+        return np.bincount(owner[vis], minlength=len(groups)).astype(np.int64)
 
     def count_in(self, rows: slice, cols: slice, mask: np.ndarray) -> int:
         """How many cells of another bbox mask (absolute slices) are visible."""
