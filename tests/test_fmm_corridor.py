@@ -111,3 +111,77 @@ def test_corridor_plan_on_random_worlds(seed, monkeypatch):
     rc = grid.cells_from_points(fast.points_xy)
     assert (F[rc[:, 0], rc[:, 1]] > 0).all()
     assert np.allclose(fast.points_xy[[0, -1]], [start_xy, goal_xy])
+
+
+def _hallways() -> np.ndarray:
+    """560 x 420 cells: a start room (top) and a goal room joined by a short hallway B and a long
+    hallway A round the right side, and an open hall below the goal room that a front from the goal
+    floods but no route uses (so that a corridor is worth its coarse fronts)."""
+    F = np.zeros((560, 420))
+    F[40:100, 60:150] = 2.0  # start room
+    F[300:360, 60:150] = 2.0  # goal room
+    F[100:300, 95:115] = 2.0  # hallway B
+    F[60:80, 150:400] = 2.0  # hallway A: right, down, left
+    F[60:340, 380:400] = 2.0
+    F[320:340, 150:400] = 2.0
+    F[360:560, :] = 2.0  # the hall
+    F[340:360, 100:110] = 2.0
+    return F
+
+
+def _plans(speeds, *, clear_between=False):
+    """plan_path with the corridor on each speed in turn (goal in the goal room, start in the start
+    room), and whether each call planned a new corridor front."""
+    grid = _grid(560, 420)
+    goal_xy, start_xy = grid.points_from_cells(np.array([[330, 105], [70, 105]]))
+    used = []
+    real = fmm_path._corridor_plan
+
+    def recording(*a, **k):
+        out = real(*a, **k)
+        used.append(out is not None)
+        return out
+
+    fmm_path._corridor_plan = recording
+    plans = []
+    try:
+        fmm_path._LAST_FRONT.clear()
+        for F in speeds:
+            n = len(used)
+            if clear_between:
+                fmm_path._LAST_FRONT.clear()
+            p = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, corridor=True)
+            plans.append((p, any(used[n:])))
+    finally:
+        fmm_path._corridor_plan = real
+        fmm_path._LAST_FRONT.clear()
+    return grid, plans
+
+
+def test_corridor_front_is_dropped_when_a_better_route_opens_outside_it():
+    """People leave hallway B: the speed inside the old corridor (hallway A) did not change, but the
+    corridor of the speed now is hallway B, so the old front must not be reused: the second plan is
+    the fresh corridor plan through B (the seventh session's corridor kept the path in A)."""
+    F = _hallways()
+    crowded = F.copy()
+    crowded[150:250, 95:115] = 0.02  # people in the middle of hallway B, away from the rooms
+    grid, [(first, new1), (second, new2)] = _plans([crowded, F])
+    _, [(fresh, _)] = _plans([F])
+    assert new1 and new2
+    assert grid.cells_from_points(first.points_xy)[:, 1].max() >= 380  # through hallway A
+    assert grid.cells_from_points(second.points_xy)[:, 1].max() < 150  # through hallway B
+    assert second.cost_s == fresh.cost_s and np.array_equal(second.points_xy, fresh.points_xy)
+    assert second.cost_s < first.cost_s
+
+
+def test_corridor_front_is_reused_while_the_corridor_holds():
+    """The same speed again, then people in the hall no route uses: the corridor of the speed now is
+    the old one, and the old front is reused (no new corridor front) with the same path."""
+    F = _hallways()
+    busy_hall = F.copy()
+    busy_hall[450:470, 200:220] = 0.0
+    _, plans = _plans([F, F.copy(), busy_hall])
+    assert [new for _, new in plans] == [True, False, False]
+    first = plans[0][0]
+    for p, _ in plans[1:]:
+        assert p.cost_s == first.cost_s and np.array_equal(p.points_xy, first.points_xy)

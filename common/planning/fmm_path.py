@@ -639,12 +639,13 @@ def corridor_mask(F: np.ndarray, src: np.ndarray, start_rc: np.ndarray, *, resol
 
 
 def _corridor_plan(F: np.ndarray, src: np.ndarray, start: np.ndarray, *, grid: Any, or_: int, oc: int,
-                   order: int, speed: np.ndarray):
+                   order: int, speed: np.ndarray, mask: np.ndarray | None = None):
     """`_window_plan` on the window with the speed kept only in its corridor, and the corridor (bool,
-    the window's shape); None when the corridor is not found or its front does not carry the
-    descent (the caller then runs the whole window)."""
-    s_rc = grid.cells_from_points(start[None])[0] - (or_, oc)
-    mask = corridor_mask(F, src, s_rc, resolution_m=float(grid.resolution_m), share=_CORRIDOR_SHARE)
+    the window's shape; ``mask`` when given, else `corridor_mask`); None when the corridor is not
+    found or its front does not carry the descent (the caller then runs the whole window)."""
+    if mask is None:
+        s_rc = grid.cells_from_points(start[None])[0] - (or_, oc)
+        mask = corridor_mask(F, src, s_rc, resolution_m=float(grid.resolution_m), share=_CORRIDOR_SHARE)
     if mask is None:
         return None
     # the FMM on the corridor's bounding box only (the same T: every cell outside has speed 0)
@@ -684,6 +685,13 @@ def _in_corridor(F: np.ndarray, win: tuple[int, int, int, int], corridor: tuple[
 
 _LAST_FRONT: list[_Front] = []  # at most one entry (the front of the latest plan_path with band)
 _NBHD = 2  # a cell's FMM value depends on cells up to 2 away along the axes (2nd-order stencil)
+
+
+def _within(mask: np.ndarray, win: tuple[int, int, int, int], corridor: tuple[int, int, np.ndarray]) -> bool:
+    """Whether every cell of ``mask`` (bool, on the window ``win`` of the map) is in the corridor."""
+    q0, p0, old = corridor
+    held = _values_in(old.astype(np.float64), (q0, q0 + old.shape[0], p0, p0 + old.shape[1]), win) > 0
+    return not bool(np.any(mask & ~held))
 
 
 def _values_in(
@@ -830,17 +838,27 @@ def plan_path(
         win = (int(r0), int(r1), int(c0), int(c1))
         try:
             reused, front = None, None
+            big = corridor and cache and (r1 - r0) * (c1 - c0) >= _CORRIDOR_MIN_CELLS
+            fresh: np.ndarray | None = None  # the corridor of the speed now, once computed
+            fresh_done = False
             if cache:
                 front = _LAST_FRONT[0] if _LAST_FRONT else None
                 if front is not None and front.key == key:
                     corr = front.corridor
-                    eff = sub if corr is None else _in_corridor(sub, win, corr)
-                    reused = _from_front(front, win, eff, start, grid=grid, speed=speed)
+                    if corr is not None and big:
+                        # a corridor front is reused only while the corridor of the speed now lies
+                        # within it (it then still holds every route the new corridor holds)
+                        fresh = corridor_mask(sub, goal_rc - (r0, c0), s_rc - (r0, c0), resolution_m=res,
+                                              share=_CORRIDOR_SHARE)
+                        fresh_done = True
+                    if corr is None or (fresh is not None and _within(fresh, win, corr)):
+                        eff = sub if corr is None else _in_corridor(sub, win, corr)
+                        reused = _from_front(front, win, eff, start, grid=grid, speed=speed)
             planned = None
-            if reused is None and corridor and cache and (r1 - r0) * (c1 - c0) >= _CORRIDOR_MIN_CELLS:
+            if reused is None and big and not (fresh_done and fresh is None):
                 # before the cut-off test: a corridor path proves the start is not cut off
                 planned = _corridor_plan(sub, goal_rc - (r0, c0), start, grid=grid, or_=r0, oc=c0,
-                                         order=order, speed=speed)
+                                         order=order, speed=speed, mask=fresh)
             if reused is not None:
                 pts, T, (br, bc), valid, _tau = reused
                 _LAST_FRONT[:] = [_Front(key, win, eff, front.box_rc, front.Td, valid, corr)]

@@ -2,12 +2,15 @@
 
 Run from the repository root: ``python docs/results/corridor-check/compare.py``. Seeds 0-9 of the
 exact planner are the committed Fig. 18 sweep (docs/results/strategies); the rest are the runs of
-this folder (`mada sweep` of the two TOMLs here, commit `a021db3`).
+this folder (`mada sweep` of the two TOMLs here, commit `a021db3`). ``--corridor FILE ...`` compares
+other corridor runs with the same exact ones (e.g. ``corridor2-seeds-0-29.jsonl``, eighth session).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import random
 import statistics as st
 from pathlib import Path
@@ -27,9 +30,21 @@ def load(paths: list[Path]) -> dict:
     return out
 
 
+def sign_test_p(k: int, n: int) -> float:
+    """Two-sided exact binomial (p = 1/2) probability of a split at least as uneven as k of n."""
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(0, min(k, n - k) + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--corridor", nargs="+", type=Path, default=[
+        HERE / "corridor-seeds-0-9-strategies-large.jsonl", HERE / "corridor-seeds-10-29.jsonl"])
+    args = ap.parse_args()
     exact = load([HERE.parent / "strategies" / "runs.jsonl", HERE / "exact-seeds-10-29.jsonl"])
-    corr = load([HERE / "corridor-seeds-0-9-strategies-large.jsonl", HERE / "corridor-seeds-10-29.jsonl"])
+    corr = load(args.corridor)
     keys = sorted(set(exact) & set(corr))
     a, b = [exact[k] for k in keys], [corr[k] for k in keys]
     pairs = list(zip(a, b, strict=True))
@@ -50,8 +65,9 @@ def main() -> None:
     print(f"paired bootstrap 95 % interval of the difference of medians: {lo:+.2f} .. {hi:+.2f} pt")
     only_a = sum(x["collided"] and not y["collided"] for x, y in pairs)
     only_b = sum(y["collided"] and not x["collided"] for x, y in pairs)
+    p = sign_test_p(only_a, only_a + only_b)
     print(f"collisions: exact {sum(x['collided'] for x in a)}, corridor {sum(y['collided'] for y in b)} "
-          f"(only exact {only_a}, only corridor {only_b})")
+          f"(only exact {only_a}, only corridor {only_b}; two-sided sign test p = {p:.2f})")
     env: dict[str, list[int]] = {}
     for k, (x, y) in zip(keys, pairs, strict=True):
         e = env.setdefault(f"{k[1]}/{k[2]}", [0, 0, 0])
