@@ -671,7 +671,8 @@ class _Front:
     Td: np.ndarray  # T on its box, inf where not valid
     valid: np.ndarray  # bool, same shape as Td
     # a corridor front: (map row, col of the mask's first cell, bool mask); T is exact for F kept
-    # only in the corridor, and a later plan reuses it for the new speed kept in the same corridor
+    # only in the corridor; a later plan reuses it for the new speed kept in the same corridor while
+    # the corridor of the new speed lies within it (`_within`)
     corridor: tuple[int, int, np.ndarray] | None = None
 
 
@@ -810,7 +811,8 @@ def plan_path(
     ``corridor`` (off by default; with ``band``): a fresh front on a window of at least
     `_CORRIDOR_MIN_CELLS` cells runs only in the corridor of `corridor_mask` (coarse routes within
     10 % of the coarse best) when that corridor is at most `_CORRIDOR_SHARE` of what a banded front
-    would flood; later calls reuse it for the new speed in the same corridor. When the corridor
+    would flood; later calls reuse it for the new speed in the same corridor while the corridor of
+    the new speed (its coarse fronts run again) lies within the old one. When the corridor
     front does not carry the descent, the window runs whole. This is the one approximation here:
     the path is the best within the corridor (docs/paper-notes.md, Sec. 7.2.2).
     """
@@ -862,7 +864,7 @@ def plan_path(
             if reused is not None:
                 pts, T, (br, bc), valid, _tau = reused
                 _LAST_FRONT[:] = [_Front(key, win, eff, front.box_rc, front.Td, valid, corr)]
-            elif planned is not None:  # a corridor front: later plans reuse it in the same corridor
+            elif planned is not None:  # a corridor front: later plans may reuse it (see above)
                 pts, T, (br, bc), mask = planned
                 Td = np.ma.getdata(T).astype(np.float64, copy=True)
                 valid = ~np.ma.getmaskarray(T) & np.isfinite(Td)
