@@ -129,44 +129,40 @@ def _hallways() -> np.ndarray:
     return F
 
 
-def _plans(speeds, *, clear_between=False):
+def _noted(used: list[bool], out):
+    used.append(out is not None)
+    return out
+
+
+def _plans(speeds, monkeypatch):
     """plan_path with the corridor on each speed in turn (goal in the goal room, start in the start
     room), and whether each call planned a new corridor front."""
     grid = _grid(560, 420)
     goal_xy, start_xy = grid.points_from_cells(np.array([[330, 105], [70, 105]]))
-    used = []
+    used: list[bool] = []
     real = fmm_path._corridor_plan
-
-    def recording(*a, **k):
-        out = real(*a, **k)
-        used.append(out is not None)
-        return out
-
-    fmm_path._corridor_plan = recording
+    monkeypatch.setattr(fmm_path, "_corridor_plan", lambda *a, **k: _noted(used, real(*a, **k)))
     plans = []
+    fmm_path._LAST_FRONT.clear()
     try:
-        fmm_path._LAST_FRONT.clear()
         for F in speeds:
             n = len(used)
-            if clear_between:
-                fmm_path._LAST_FRONT.clear()
             p = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, corridor=True)
             plans.append((p, any(used[n:])))
     finally:
-        fmm_path._corridor_plan = real
         fmm_path._LAST_FRONT.clear()
     return grid, plans
 
 
-def test_corridor_front_is_dropped_when_a_better_route_opens_outside_it():
+def test_corridor_front_is_dropped_when_a_better_route_opens_outside_it(monkeypatch):
     """People leave hallway B: the speed inside the old corridor (hallway A) did not change, but the
     corridor of the speed now is hallway B, so the old front must not be reused: the second plan is
     the fresh corridor plan through B (the seventh session's corridor kept the path in A)."""
     F = _hallways()
     crowded = F.copy()
     crowded[150:250, 95:115] = 0.02  # people in the middle of hallway B, away from the rooms
-    grid, [(first, new1), (second, new2)] = _plans([crowded, F])
-    _, [(fresh, _)] = _plans([F])
+    grid, [(first, new1), (second, new2)] = _plans([crowded, F], monkeypatch)
+    _, [(fresh, _)] = _plans([F], monkeypatch)
     assert new1 and new2
     assert grid.cells_from_points(first.points_xy)[:, 1].max() >= 380  # through hallway A
     assert grid.cells_from_points(second.points_xy)[:, 1].max() < 150  # through hallway B
@@ -174,13 +170,13 @@ def test_corridor_front_is_dropped_when_a_better_route_opens_outside_it():
     assert second.cost_s < first.cost_s
 
 
-def test_corridor_front_is_reused_while_the_corridor_holds():
+def test_corridor_front_is_reused_while_the_corridor_holds(monkeypatch):
     """The same speed again, then people in the hall no route uses: the corridor of the speed now is
     the old one, and the old front is reused (no new corridor front) with the same path."""
     F = _hallways()
     busy_hall = F.copy()
     busy_hall[450:470, 200:220] = 0.0
-    _, plans = _plans([F, F.copy(), busy_hall])
+    _, plans = _plans([F, F.copy(), busy_hall], monkeypatch)
     assert [new for _, new in plans] == [True, False, False]
     first = plans[0][0]
     for p, _ in plans[1:]:

@@ -18,15 +18,21 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def load(paths: list[Path]) -> dict:
+def load(paths: list[Path], *, mada_large_only: bool = True) -> dict:
+    """Summaries of the ok runs by (seed, obstacles, obstacle_speed), or by (strategy, map, seed,
+    obstacles, obstacle_speed) with ``mada_large_only=False``."""
     out = {}
     for path in paths:
         for line in path.read_text().splitlines():
             r = json.loads(line)
             p = r["params"]
-            mada_large = p.get("strategy", "mada") == "mada" and p.get("map", "large") == "large"
-            if r.get("status") == "ok" and mada_large:
-                out[(r["seed"], p["obstacles"], p["obstacle_speed"])] = r["summary"]
+            if r.get("status") != "ok":
+                continue
+            env = (r["seed"], p["obstacles"], p["obstacle_speed"])
+            if not mada_large_only:
+                out[(p["strategy"], p["map"], *env)] = r["summary"]
+            elif p.get("strategy", "mada") == "mada" and p.get("map", "large") == "large":
+                out[env] = r["summary"]
     return out
 
 

@@ -9,33 +9,20 @@ reproduces bit for bit). Pairs are matched by seed, strategy, map and environmen
 from __future__ import annotations
 
 import argparse
-import json
 import statistics as st
 from pathlib import Path
 
-from compare import sign_test_p
+from compare import load, sign_test_p
 
 HERE = Path(__file__).resolve().parent
-
-
-def load(paths: list[Path]) -> dict:
-    out = {}
-    for path in paths:
-        for line in path.read_text().splitlines():
-            r = json.loads(line)
-            if r.get("status") != "ok":
-                continue
-            p = r["params"]
-            out[(p["strategy"], p["map"], r["seed"], p["obstacles"], p["obstacle_speed"])] = r["summary"]
-    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("corridor", nargs="+", type=Path)
     args = ap.parse_args()
-    exact = load([HERE.parent / "strategies" / "runs.jsonl"])
-    corr = load(args.corridor)
+    exact = load([HERE.parent / "strategies" / "runs.jsonl"], mada_large_only=False)
+    corr = load(args.corridor, mada_large_only=False)
     keys = sorted(set(exact) & set(corr))
     groups = sorted({k[:2] for k in keys})
     print("strategy map: pairs, median monitored exact / corridor, collisions exact / corridor "
