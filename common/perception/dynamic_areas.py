@@ -516,8 +516,9 @@ class DynamicAreaBuilder:
         for poly, mem, ras, n_seen, inside in per_area:
             obst_ids = sorted(alive[i].track_id for i in np.flatnonzero(inside))
             if obst_ids:
-                d_xy = np.vstack([disc(i)[0] for i in obst_ids])
-                d_r = np.concatenate([np.full(disc(i)[0].shape[0], disc(i)[1]) for i in obst_ids])
+                ds = [disc(i) for i in obst_ids]
+                d_xy = np.vstack([c for c, _ in ds])
+                d_r = np.concatenate([np.full(c.shape[0], r) for c, r in ds])
                 key = (d_xy.tobytes(), d_r.tobytes())  # the count is a function of the raster and the discs
                 if ras.disc_memo is not None and ras.disc_memo[0] == key:
                     n_do = ras.disc_memo[1]

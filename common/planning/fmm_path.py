@@ -849,7 +849,8 @@ def plan_path(
                     corr = front.corridor
                     if corr is not None and big:
                         # a corridor front is reused only while the corridor of the speed now lies
-                        # within it (it then still holds every route the new corridor holds)
+                        # within it (it then still holds every route the new corridor holds); on a
+                        # window too small for a corridor it is not reused: the window runs exact
                         fresh = corridor_mask(sub, goal_rc - (r0, c0), s_rc - (r0, c0), resolution_m=res,
                                               share=_CORRIDOR_SHARE)
                         fresh_done = True
