@@ -126,9 +126,9 @@ def test_region_helpers():
     assert full.sum() == 1 and full[6, 4]
     xy = grid.points_from_cells(np.array([[6, 4], [6, 3], [0, 0], [50, 50]]))
     np.testing.assert_array_equal(reg.contains_xy(xy), [True, False, False, False])
-    other = np.ones((2, 2), dtype=bool)
-    assert reg.count_in(slice(6, 8), slice(4, 6), other) == 1
-    assert reg.count_in(slice(0, 2), slice(0, 2), other) == 0
+    groups = [np.array([[6, 4], [6, 5], [7, 4], [7, 5]]), np.array([[0, 0], [1, 1]]), np.zeros((0, 2), int)]
+    assert reg.count_cells_in(groups).tolist() == [1, 0, 0]
+    assert reg.count_cells_in([]).shape == (0,)
     assert VisibleRegion.empty(grid).count == 0
     with pytest.raises(ValueError):
         VisibleRegion(slice(0, 2), slice(0, 2), np.zeros((3, 3), bool))
@@ -217,22 +217,19 @@ def test_cast_region_asked_cell_by_cell_equals_the_whole_box(poses, range_m, fov
         asked = int(np.count_nonzero((lazy_map.target & ~lazy_map.observed)[lazy.rows, lazy.cols]))
         np.testing.assert_array_equal(lazy_map.update_cells(lazy), whole_map.update_cells(whole))
         assert (lazy._mask is None) == (asked <= 0.5 * whole.mask.size)
-        if lazy._mask is None:  # the overlap rectangle of an area, evaluated alone
-            box0 = rng.random((9, 11)) < 0.6
-            r0, c0 = lazy.rows.start + 2, lazy.cols.start
-            rr, cc = slice(r0, r0 + 9), slice(c0, c0 + 11)
-            assert lazy.count_in(rr, cc, box0) == whole.count_in(rr, cc, box0)
+        if lazy._mask is None:  # an area's cells, evaluated alone
+            rr, cc = np.nonzero(rng.random((9, 11)) < 0.6)
+            cells = np.stack([rr + lazy.rows.start + 2, cc + lazy.cols.start], axis=1)
+            assert lazy.count_cells_in([cells]).tolist() == whole.count_cells_in([cells]).tolist()
             assert lazy._mask is None
         h, w = whole.mask.shape
         r, c = rng.integers(0, h, 500), rng.integers(0, w, 500)
         np.testing.assert_array_equal(lazy.visible_at(r, c), whole.mask[r, c])
         cells = rng.integers(-3, (43, 63), (200, 2))
         np.testing.assert_array_equal(lazy.contains_cells(cells), whole.contains_cells(cells))
-        box = rng.random((12, 15)) < 0.5
-        r0, c0 = int(rng.integers(-5, 40)), int(rng.integers(-5, 60))
-        rows, cols = slice(r0, r0 + 12), slice(c0, c0 + 15)
-        if r0 >= 0 and c0 >= 0:
-            assert lazy.count_in(rows, cols, box) == whole.count_in(rows, cols, box)
+        rr, cc = np.nonzero(rng.random((12, 15)) < 0.5)
+        cells = np.stack([rr + int(rng.integers(-5, 40)), cc + int(rng.integers(-5, 60))], axis=1)
+        assert lazy.count_cells_in([cells]).tolist() == whole.count_cells_in([cells]).tolist()
         np.testing.assert_array_equal(lazy.mask, whole.mask)
     np.testing.assert_array_equal(lazy_map.observed, whole_map.observed)
     np.testing.assert_array_equal(lazy_map.remaining, whole_map.remaining)
@@ -241,9 +238,10 @@ def test_cast_region_asked_cell_by_cell_equals_the_whole_box(poses, range_m, fov
 
 @settings(max_examples=25, deadline=None)
 @given(pose=_POSES, range_m=st.floats(0.5, 8.0), seed=st.integers(0, 2**31 - 1), lazy_first=st.booleans())
-def test_count_cells_in_counts_each_group_as_count_in_does(pose, range_m, seed, lazy_first):
-    """The dynamic areas' batched visibility count: each group's count equals `count_in` on its mask,
-    for a stored region and a region evaluated on demand, groups in and out of the bounding box."""
+def test_count_cells_in_counts_the_visible_cells_of_each_group(pose, range_m, seed, lazy_first):
+    """The dynamic areas' batched visibility count: each group's count is the number of its cells set
+    in the whole-map mask, for a stored region and a region evaluated on demand, groups in and out of
+    the bounding box and the map."""
     grid = room_grid(40, 60, 0.1, boxes=[(15, 25, 25, 30)])
     px, py, yaw = pose
     if not grid.is_free_point((px, py)):
@@ -254,15 +252,16 @@ def test_count_cells_in_counts_each_group_as_count_in_does(pose, range_m, seed, 
     lazy = cast_region(scan, Pose2D(px, py, yaw), grid=grid, range_m=range_m)
     if not lazy_first:
         _ = lazy.mask  # stored before the count
-    masks, groups = [], []
+    full = whole.full()
+    groups, want = [], []
     for _ in range(int(rng.integers(0, 6))):
         h, w = int(rng.integers(1, 12)), int(rng.integers(1, 12))
         r0, c0 = int(rng.integers(-4, 40)), int(rng.integers(-4, 60))
-        m = rng.random((h, w)) < 0.6
-        rr, cc = np.nonzero(m)
-        masks.append((slice(max(r0, 0), r0 + h), slice(max(c0, 0), c0 + w), m[max(-r0, 0):, max(-c0, 0):]))
-        groups.append(np.stack([rr + r0, cc + c0], axis=1))
-    want = [whole.count_in(*m) for m in masks]
+        rr, cc = np.nonzero(rng.random((h, w)) < 0.6)
+        rr, cc = rr + r0, cc + c0
+        groups.append(np.stack([rr, cc], axis=1))
+        on_map = (rr >= 0) & (rr < full.shape[0]) & (cc >= 0) & (cc < full.shape[1])
+        want.append(int(full[rr[on_map], cc[on_map]].sum()))
     for reg in (whole, lazy):
         got = reg.count_cells_in(groups)
         assert got.dtype == np.int64 and got.shape == (len(groups),)

@@ -35,18 +35,9 @@ __all__ = ["CastRegion", "ObservedMap", "VisibleRegion", "cast_region", "visible
 _TWO_PI = 2.0 * math.pi
 
 
-def _slice_overlap(a: slice, b: slice) -> tuple[slice, slice] | None:
-    """Overlap of two absolute slices, as slices relative to a and to b (None if empty)."""
-    lo = max(a.start, b.start)
-    hi = min(a.stop, b.stop)
-    if hi <= lo:
-        return None
-    return slice(lo - a.start, hi - a.start), slice(lo - b.start, hi - b.start)
-
-
 class _RegionQueries:
-    """What the perception asks of x_v, in terms of `visible_at` and `_box` of the subclass (a
-    region with a stored mask, `VisibleRegion`, or one evaluated on demand, `CastRegion`)."""
+    """What the perception asks of x_v, in terms of `visible_at` of the subclass (a region with a
+    stored mask, `VisibleRegion`, or one evaluated on demand, `CastRegion`)."""
 
     rows: slice
     cols: slice
@@ -54,10 +45,6 @@ class _RegionQueries:
 
     def visible_at(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
         """Bool [N]: visibility of the bbox cells (r, c) (bbox-relative, in range)."""
-        raise NotImplementedError
-
-    def _box(self, rows: slice, cols: slice) -> np.ndarray:
-        """Bool: visibility of a rectangle of the bbox (bbox-relative slices)."""
         raise NotImplementedError
 
     def contains_cells(self, cells_rc: np.ndarray) -> np.ndarray:
@@ -75,21 +62,13 @@ class _RegionQueries:
 
     def count_cells_in(self, groups: Sequence[np.ndarray]) -> np.ndarray:
         """int64 [G]: how many (row, col) cells (absolute) of each group are visible; one gather for
-        all groups (the same counts as `count_in` on each group's mask, at one call's overhead)."""
+        all groups (e.g. the cells of each dynamic area, at one call's overhead)."""
         if not groups:
             return np.zeros(0, dtype=np.int64)
         sizes = [g.shape[0] for g in groups]
         vis = self.contains_cells(np.concatenate(groups))
         owner = np.repeat(np.arange(len(groups)), sizes)
         return np.bincount(owner[vis], minlength=len(groups)).astype(np.int64)
-
-    def count_in(self, rows: slice, cols: slice, mask: np.ndarray) -> int:
-        """How many cells of another bbox mask (absolute slices) are visible."""
-        ro = _slice_overlap(self.rows, rows)
-        co = _slice_overlap(self.cols, cols)
-        if ro is None or co is None:
-            return 0
-        return int(np.count_nonzero(self._box(ro[0], co[0]) & mask[ro[1], co[1]]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,9 +123,6 @@ class VisibleRegion(_RegionQueries):
 
     def visible_at(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
         return self.mask[r, c]
-
-    def _box(self, rows: slice, cols: slice) -> np.ndarray:
-        return self.mask[rows, cols]
 
 
 def _normalised_beams(scan: LaserScan, cap_m: float) -> tuple[float, float, np.ndarray]:
@@ -282,7 +258,7 @@ _GATHER_SHARE = 0.5  # cells gathered one by one cost ~2x a cell of the whole bo
 
 class CastRegion(_RegionQueries):
     """x_v of one scan, evaluated cell by cell on demand: the interface of `VisibleRegion` that the
-    perception uses (``rows``, ``cols``, `visible_at`, `count_in`, `contains_cells`, `contains_xy`),
+    perception uses (``rows``, ``cols``, `visible_at`, `count_cells_in`, `contains_cells`, `contains_xy`),
     and ``mask`` (the whole bounding box, computed once when first asked for)."""
 
     def __init__(self, rows: slice, cols: slice, ex: np.ndarray, ey: np.ndarray, free: np.ndarray,
@@ -314,12 +290,6 @@ class CastRegion(_RegionQueries):
         if self._mask is None and r.size <= _GATHER_SHARE * self._free.size:
             return _visible(self._ex[c], self._ey[r], self._free[r, c], self._beams)
         return self.mask[r, c]
-
-    def _box(self, rows: slice, cols: slice) -> np.ndarray:
-        if self._mask is not None:
-            return self._mask[rows, cols]
-        # a rectangle alone (an area's overlap with the bbox)
-        return _visible(self._ex[None, cols], self._ey[rows, None], self._free[rows, cols], self._beams)
 
 
 def _in_box(region, cells_rc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -679,9 +679,13 @@ class _Front:
 def _in_corridor(F: np.ndarray, win: tuple[int, int, int, int], corridor: tuple[int, int, np.ndarray]
                  ) -> np.ndarray:
     """The window speed ``F`` (map rows win[0]:win[1], cols win[2]:win[3]) kept in the corridor only."""
+    return np.where(_corridor_on(win, corridor), F, 0.0)
+
+
+def _corridor_on(win: tuple[int, int, int, int], corridor: tuple[int, int, np.ndarray]) -> np.ndarray:
+    """Bool on the window ``win`` of the map: its cells in the corridor."""
     q0, p0, mask = corridor
-    keep = _values_in(mask, (q0, q0 + mask.shape[0], p0, p0 + mask.shape[1]), win) > 0
-    return np.where(keep, F, 0.0)
+    return _values_in(mask, (q0, q0 + mask.shape[0], p0, p0 + mask.shape[1]), win) > 0
 
 
 _LAST_FRONT: list[_Front] = []  # at most one entry (the front of the latest plan_path with band)
@@ -690,9 +694,7 @@ _NBHD = 2  # a cell's FMM value depends on cells up to 2 away along the axes (2n
 
 def _within(mask: np.ndarray, win: tuple[int, int, int, int], corridor: tuple[int, int, np.ndarray]) -> bool:
     """Whether every cell of ``mask`` (bool, on the window ``win`` of the map) is in the corridor."""
-    q0, p0, old = corridor
-    held = _values_in(old.astype(np.float64), (q0, q0 + old.shape[0], p0, p0 + old.shape[1]), win) > 0
-    return not bool(np.any(mask & ~held))
+    return not bool(np.any(mask & ~_corridor_on(win, corridor)))
 
 
 def _values_in(
