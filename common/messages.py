@@ -19,7 +19,7 @@ Pure module: numpy and msgpack only (no zenoh); decoded arrays are read-only vie
 import json
 import math
 import threading
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Annotated, Any, ClassVar, TypeVar, get_args, get_origin, get_type_hints
 
 import msgpack
@@ -27,13 +27,18 @@ import numpy as np
 
 from common.errors import UserInputError
 
-SCHEMA_VERSION = 2  # 2: Scan carries the robot pose; ObstaclePoints; MissionStatus planning time
+SCHEMA_VERSION = 3  # 2: Scan carries the robot pose; ObstaclePoints; MissionStatus planning time; 3: discards
 
 MAX_MESSAGE_BYTES = 10**8  # a payload larger than this is refused before parsing
 MAX_ARRAY_ELEMENTS = 10**7  # per array, and summed over a list of arrays
 MAX_LIST_ITEMS = 10**5  # items in a list of arrays (polygons, cell sets)
 MAX_STR_CHARS = 10**7  # characters in one string field
 MAX_GRID_CELLS = 10**8  # H * W of a packed bit grid
+# Why the planner gave up on target cells (MissionStatus.discarded_cells counts them in this order):
+# groups below the noise size; cells of a partition its x_p cannot see (eq. 5); cells in view of the
+# goal that no person hid and still were not seen; cells hidden by people past t_wait (eq. 5); cells
+# no pose the robot can reach sees; cells whose every seeing standpoint was tried.
+DISCARD_REASONS = ("noise", "hidden_from_xp", "unrevealed", "waited", "unobservable", "exhausted")
 MISSION_STATES = frozenset({"running", "complete", "stuck", "collision", "timeout", "stopped"})
 _ALLOWED_DTYPES = frozenset({"|b1", "|u1", "<i4", "<i8", "<f4", "<f8"})
 _RESERVED = frozenset({"v", "type"})
@@ -559,9 +564,13 @@ class MissionStatus(Message):
     detail: str  # one human-readable sentence (may be empty)
     replanned: bool = False  # the planner replanned on this step
     planning_ms: float = 0.0  # how long that took (0 when it did not), ms
+    # cells discarded so far, one count per DISCARD_REASONS entry
+    discarded_cells: I64_NONNEG = field(default_factory=lambda: np.zeros(len(DISCARD_REASONS), np.int64))
 
     def _check(self) -> None:
         super()._check()
+        if self.discarded_cells.shape[0] != len(DISCARD_REASONS):
+            raise _fail(f"MissionStatus.discarded_cells must hold {len(DISCARD_REASONS)} counts")
         if self.planning_ms < 0.0:
             raise _fail(f"MissionStatus.planning_ms must be non-negative, got {self.planning_ms}")
         if self.state not in MISSION_STATES:

@@ -176,7 +176,7 @@ def test_round_trip_is_bit_exact(msg_type, data):
 def test_known_answer_pose_wire_layout():
     wire = m.encode(pose())
     raw = msgpack.unpackb(wire)
-    assert raw == {"v": 2, "type": "Pose", "stamp_s": 1.5, "step": 3, "x_m": 0.1, "y_m": -2.0,
+    assert raw == {"v": 3, "type": "Pose", "stamp_s": 1.5, "step": 3, "x_m": 0.1, "y_m": -2.0,
                    "yaw_rad": 0.5, "v_mps": 0.25, "w_rps": -1.0}
     assert b"\xcb" + struct.pack(">d", 0.1) in wire  # float64 on the wire, not float32
 
@@ -280,11 +280,11 @@ def test_replacing_any_field_with_a_wrong_value_is_rejected(msg, data):
     rejects(tamper(msg, **{name: data.draw(wrong)}), type(msg))  # None deletes the field
 
 
-@pytest.mark.parametrize("version", [0, 1, 3, "2", 2.0, True, None])
+@pytest.mark.parametrize("version", [0, 2, 4, "3", 3.0, True, None])
 def test_wrong_or_missing_version_is_rejected(version):
-    assert m.SCHEMA_VERSION == 2
+    assert m.SCHEMA_VERSION == 3
     err = rejects(tamper(pose(), v=version), m.Pose, "schema version")
-    assert "expected 2" in err
+    assert "expected 3" in err
 
 
 def test_wrong_type_tag_missing_and_extra_fields_are_rejected():

@@ -14,13 +14,12 @@ from scipy.sparse.csgraph import dijkstra
 
 from common.errors import ConfigError
 from common.grid import GridMap
+from common.planning.goal_geometry import travel_time_at as _travel_time
 from common.planning.high_level import (
     GoalDecision,
     HighLevelConfig,
     HighLevelPlanner,
-    _travel_time,
     monitoring_cost,
-    visible_from,
 )
 
 RES = 0.1
@@ -103,10 +102,11 @@ def full_dr(plan, speed, robot_rc):
         dict(visibility_range_m=0.0),
         dict(visibility_range_m=-1),
         dict(visibility_range_m=2, v_max_mps=0),
-        dict(visibility_range_m=2, min_group_cells=0),
+        dict(visibility_range_m=2, min_group_m2=-1.0),
+        dict(visibility_range_m=2, cut_off_groups=0),
         dict(visibility_range_m=2, wait_scale=-1),
         dict(visibility_range_m=2, goal_tolerance_m=float("nan")),
-        dict(visibility_range_m=2, static_los_discard=1),
+        dict(visibility_range_m=2, settle_s=float("nan")),
     ],
 )
 def test_config_rejects_bad_values(kw):
@@ -183,11 +183,18 @@ def test_dense_area_prunes_partition_behind_it():
     n_behind = int((remaining & (np.arange(41)[None, :] < 8)).sum())
     n_in_area = int((remaining & (np.arange(41)[None, :] >= 8) & (lab == 0)).sum())
     assert dec.blocked_cells == n_behind + n_in_area > 0
-    # everything reachable gone: none_reachable, no goal
+    # everything left lies in or behind the area: a reachable pose that sees some of it
     dec2 = hl.plan_goal(
         robot_xy=xy_of(plan, pts[1]), remaining=remaining & (lab == 0), speed=speed, now_s=1.0
     )
-    assert dec2.reason == "none_reachable" and dec2.goal_xy is None and dec2.blocked_cells > 0
+    assert dec2.reason == "new" and dec2.goal_kind == "group" and dec2.goal_rc[1] >= 12
+    # seen from nowhere the robot can reach now (r_v of 0.2 m): none_reachable, nothing discarded
+    hl2 = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=0.2))
+    dec3 = hl2.plan_goal(
+        robot_xy=xy_of(plan, pts[1]), remaining=remaining & (lab == 0), speed=speed, now_s=1.0
+    )
+    assert dec3.reason == "none_reachable" and dec3.goal_xy is None and dec3.blocked_cells > 0
+    assert dec3.discard_mask is None
 
 
 def test_complete_when_nothing_remains():
@@ -208,24 +215,37 @@ def open_room(h=20, w=30):
     return make_plan(free, np.zeros((h, w), int), [(h // 2, w // 2)])
 
 
-def test_alg2_smallest_group_nearest_cell_and_noise_discard():
+def expected_standpoint(plan, grp, robot, r_v_cells):
+    """In a room where nothing occludes, a C-space cell sees a cell within r_v: the standpoint is the
+    cell of minimum D_r among those that see at least half as many group cells as the best one."""
+    rr, cc = np.nonzero(plan.cspace_free)
+    sees = (np.hypot(rr[:, None] - grp[:, 0], cc[:, None] - grp[:, 1]) <= r_v_cells).sum(axis=1)
+    ok = 2 * sees >= sees.max()
+    dr = full_dr(plan, speed_of(plan), robot)
+    best = np.argmin(np.where(ok, dr[rr, cc], np.inf))
+    return (int(rr[best]), int(cc[best]))
+
+
+def test_alg2_smallest_group_nearest_seeing_standpoint_and_noise_discard():
     plan = open_room()
     remaining = np.zeros(plan.grid.shape, bool)
     remaining[4, 5:15] = True  # group of 10
     remaining[12:14, 20:23] = True  # group of 6: the smallest real group
-    remaining[16, 3:5] = True  # group of 2: noise
-    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=1.0, min_group_cells=4))  # r_v < d_max
-    robot = (12, 27)
+    remaining[16, 3:5] = True  # group of 2: noise (below 0.04 m^2 = 4 cells of 0.1 m)
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=1.0))  # r_v < d_max: groups
+    robot = (3, 27)
     dec = hl.plan_goal(robot_xy=xy_of(plan, robot), remaining=remaining, speed=speed_of(plan), now_s=0.0)
     assert dec.reason == "new" and dec.goal_kind == "group"
     noise = np.zeros_like(remaining)
     noise[16, 3:5] = True
     np.testing.assert_array_equal(dec.discard_mask, noise)
-    # nearest cell of the 6-group to the robot by D_r: (12, 22) (a C-space cell itself)
-    dr = full_dr(plan, speed_of(plan), robot)
+    assert hl.discarded_cells["noise"] == 2
+    # Known answer: nothing occludes in the open room, so a C-space cell sees a group cell when the
+    # two are within r_v = 10 cells; the standpoint is the cell of minimum D_r among those seeing at
+    # least half as many of the 6 cells as the best cell does (all 6)
     grp = np.argwhere(remaining[12:14, 20:23]) + np.array([12, 20])
-    best = tuple(grp[np.argmin(dr[grp[:, 0], grp[:, 1]])])
-    assert dec.goal_rc == best == (12, 22)
+    assert dec.goal_rc == expected_standpoint(plan, grp, robot, 10.0)
+    assert np.hypot(*(np.array(dec.goal_rc) - grp).T).min() <= 10.0
 
 
 def test_alg2_xp_when_visibility_covers_partition():
@@ -238,7 +258,8 @@ def test_alg2_xp_when_visibility_covers_partition():
     assert dec.goal_kind == "x_p" and dec.goal_rc == (10, 15)
     hl2 = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max - 0.01))
     dec2 = hl2.plan_goal(robot_xy=xy_of(plan, (15, 25)), remaining=remaining, speed=speed_of(plan), now_s=0.0)
-    assert dec2.goal_kind == "group" and dec2.goal_rc == (5, 5)
+    assert dec2.goal_kind == "group"
+    assert dec2.goal_rc == expected_standpoint(plan, np.argwhere(remaining), (15, 25), (d_max - 0.01) / RES)
 
 
 # -- stickiness and eq. (5) ---------------------------------------------------------------------
@@ -266,69 +287,99 @@ def test_wait_eq5_then_discard():
     plan = make_plan(free, labels, pts)
     lab = plan.partitions.labels
     remaining = np.zeros(free.shape, bool)
-    remaining[3:5, 12:15] = True  # occluded by people, statically visible from x_p of partition 1
+    remaining[3:5, 12:15] = True  # occluded by a person, statically visible from x_p of partition 1
     hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=5.0))
     sp = speed_of(plan)
-    d1 = hl.plan_goal(robot_xy=xy_of(plan, pts[0]), remaining=remaining, speed=sp, now_s=0.0)
+    person = dict(occluders_xy=np.array([xy_of(plan, (5, 13))]), occluder_radii_m=np.array([0.3]))
+    d1 = hl.plan_goal(robot_xy=xy_of(plan, pts[0]), remaining=remaining, speed=sp, now_s=0.0, **person)
     assert d1.partition == 1 and d1.goal_kind == "x_p"
     t_wait = 2.0 * plan.partitions.d_max_m[1] / 0.5
     at = d1.goal_xy
-    d2 = hl.plan_goal(robot_xy=at, remaining=remaining, speed=sp, now_s=10.0)
+    d2 = hl.plan_goal(robot_xy=at, remaining=remaining, speed=sp, now_s=10.0, **person)
     assert d2.reason == "waiting" and d2.t_wait_s == pytest.approx(t_wait) and d2.goal_rc == d1.goal_rc
-    d3 = hl.plan_goal(robot_xy=at, remaining=remaining, speed=sp, now_s=10.0 + 0.5 * t_wait)
+    d3 = hl.plan_goal(robot_xy=at, remaining=remaining, speed=sp, now_s=10.0 + 0.5 * t_wait, **person)
     assert d3.reason == "waiting" and d3.discard_mask is None
     remaining2 = remaining | (lab == 3)
-    d4 = hl.plan_goal(robot_xy=at, remaining=remaining2, speed=sp, now_s=10.0 + t_wait + 0.01)
+    d4 = hl.plan_goal(robot_xy=at, remaining=remaining2, speed=sp, now_s=10.0 + t_wait + 0.01, **person)
     np.testing.assert_array_equal(d4.discard_mask, remaining)
     assert d4.reason == "new" and d4.partition == 3
+    assert hl.discarded_cells["waited"] == int(remaining.sum())
     d5 = hl.plan_goal(robot_xy=at, remaining=remaining, speed=sp, now_s=10.0 + t_wait + 0.01, force=True)
     assert d5.reason != "waiting"
 
 
-def test_statically_hidden_cells_do_not_trigger_a_wait():
+def test_wait_ends_once_settled_when_nobody_hides_the_cells():
+    free, labels, pts = strips()
+    plan = make_plan(free, labels, pts)
+    remaining = np.zeros(free.shape, bool)
+    remaining[3:5, 12:15] = True  # in plain view of x_p of partition 1, nobody in between
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=5.0, settle_s=1.0))
+    sp = speed_of(plan)
+    d1 = hl.plan_goal(robot_xy=xy_of(plan, pts[0]), remaining=remaining, speed=sp, now_s=0.0)
+    at = d1.goal_xy
+    assert hl.plan_goal(robot_xy=at, remaining=remaining, speed=sp, now_s=10.0).reason == "waiting"
+    assert hl.plan_goal(robot_xy=at, remaining=remaining, speed=sp, now_s=10.5).reason == "waiting"
+    d3 = hl.plan_goal(robot_xy=at, remaining=remaining, speed=sp, now_s=11.0)
+    np.testing.assert_array_equal(d3.discard_mask, remaining)
+    assert d3.reason == "complete" and hl.discarded_cells["unrevealed"] == int(remaining.sum())
+
+
+def test_x_p_that_sees_none_falls_through_to_a_standpoint_that_sees_them():
     plan = open_room()
     free = plan.grid.free.copy()
     free[2:11, 8] = False  # a wall hides cells (4..6, 3..5) from x_p (10, 15)
     plan = make_plan(free, np.zeros(free.shape, int), [(10, 15)])
     remaining = np.zeros(free.shape, bool)
     remaining[4:7, 3:6] = True
-    rc = np.argwhere(remaining)
-    assert not visible_from(plan.grid.blocked, (10, 15), rc, max_range_cells=100).any()
     d_max = float(plan.partitions.d_max_m[0])
     hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01))
     dec = hl.plan_goal(robot_xy=xy_of(plan, (15, 25)), remaining=remaining, speed=speed_of(plan), now_s=0.0)
     assert dec.goal_kind == "group"  # x_p cannot see them: Alg. 2 falls through to the groups
     assert hl.tried_mask[10, 15]
-    # without the extension the paper's rule goes to x_p
-    hl2 = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01, static_los_discard=False))
-    dec2 = hl2.plan_goal(robot_xy=xy_of(plan, (15, 25)), remaining=remaining, speed=speed_of(plan), now_s=0.0)
-    assert dec2.goal_kind == "x_p" and dec2.goal_rc == (10, 15)
+    r, c = dec.goal_rc
+    assert c < 8 or r >= 11  # on the cells' side of the wall, or past its end: where they are in view
 
 
-def test_visible_from_known_answer():
-    blocked = np.zeros((10, 10), bool)
-    blocked[:, 5] = True
-    blocked[0, 5] = False
-    cells = np.array([[5, 2], [5, 8], [0, 9], [5, 4]])
-    vis = visible_from(blocked, (5, 1), cells, max_range_cells=100)
-    np.testing.assert_array_equal(vis, [True, False, False, True])
-    np.testing.assert_array_equal(
-        visible_from(blocked, (5, 1), cells, max_range_cells=2), [True, False, False, False]
-    )
+def test_eq5_at_x_p_discards_what_x_p_cannot_see():
+    plan = open_room()
+    free = plan.grid.free.copy()
+    free[2:9, 8] = False  # a wall hides cells (3..5, 3..5) from x_p (10, 15); (10..12, 3..5) stay in view
+    plan = make_plan(free, np.zeros(free.shape, int), [(10, 15)])
+    remaining = np.zeros(free.shape, bool)
+    remaining[3:6, 3:6] = True
+    remaining[10:13, 3:6] = True
+    d_max = float(plan.partitions.d_max_m[0])
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01))
+    sp = speed_of(plan)
+    d1 = hl.plan_goal(robot_xy=xy_of(plan, (15, 25)), remaining=remaining, speed=sp, now_s=0.0)
+    assert d1.goal_kind == "x_p" and d1.goal_rc == (10, 15)
+    d2 = hl.plan_goal(robot_xy=d1.goal_xy, remaining=remaining, speed=sp, now_s=5.0)
+    hidden = np.zeros_like(remaining)
+    hidden[3:6, 3:6] = True
+    assert d2.reason == "waiting"  # for the cells in view (the robot is still settling)
+    np.testing.assert_array_equal(d2.discard_mask, hidden)
+    assert hl.discarded_cells["hidden_from_xp"] == 9
 
 
-def test_visible_from_many_cells_uses_perimeter_rays():
-    blocked = np.zeros((40, 40), bool)
-    blocked[10:30, 20] = True  # a wall; source on its left
-    rr, cc = np.mgrid[5:35, 22:38]
-    cells = np.stack([rr.ravel(), cc.ravel()], 1)  # 480 cells > bbox perimeter: perimeter mode
-    vis = visible_from(blocked, (20, 5), cells, max_range_cells=100).reshape(rr.shape)
-    per_cell = np.array([visible_from(blocked, (20, 5), c[None], max_range_cells=100)[0] for c in cells])
-    assert not vis[8:23, 2:].any()  # straight behind the wall
-    assert vis[0, 0] and vis[-1, 0]  # around its ends
-    assert (vis.ravel() == per_cell).mean() > 0.97
-    near = visible_from(np.zeros((40, 40), bool), (20, 5), cells, max_range_cells=25.0)
-    np.testing.assert_array_equal(near, np.hypot(cells[:, 0] - 20, cells[:, 1] - 5) <= 25.0)
+def test_a_sliver_behind_a_wall_gets_a_standpoint_that_sees_it():
+    """The Euclidean-nearest C-space cell of a slot behind a thin wall lies across the wall and
+    cannot see the slot: the standpoint must be one that sees it (the old rule took the nearest)."""
+    h, w = 30, 40
+    free = np.zeros((h, w), bool)
+    free[1:-1, 1:-1] = True
+    free[10, 1:30] = False  # a slot of rows 8-9 between two thin walls, open at its right end
+    free[7, 1:30] = False
+    plan = make_plan(free, np.zeros(free.shape, int), [(20, 20)], radius_cells=1.5)  # the slot is too narrow
+    remaining = np.zeros(free.shape, bool)
+    remaining[8:10, 2:8] = True  # the far left end of the slot
+    near = tuple(int(v) for v in plan.nearest_cspace_rc[8, 4])
+    assert near[0] > 10 or near[0] < 7  # the old standpoint: across a wall
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=3.5))
+    dec = hl.plan_goal(robot_xy=xy_of(plan, (20, 5)), remaining=remaining, speed=speed_of(plan), now_s=0.0)
+    assert dec.reason == "new" and dec.goal_kind == "group"
+    assert dec.goal_rc != near
+    r, c = dec.goal_rc
+    assert 7 < r < 10 and c >= 30  # at the slot's open end, in line with the cells
 
 
 def test_first_partition_with_reachable_remaining_is_selected():

@@ -1,8 +1,9 @@
 """Speed-ups must not change behaviour (issue 4): pinned missions and the exactness of the shortcuts.
 
 - Pinned missions: the summaries and a SHA-256 of the trajectory of three short in-process missions,
-  computed with the code *before* the issue-4 speed-ups (commit 3f3f551). Any later change that moves
-  the robot by one bit fails here. The trajectory is float64 (t, x, y, yaw), so the pins hold for the
+  computed with the code *before* the issue-4 speed-ups (commit 3f3f551) and re-pinned where a change
+  meant to move the robot (issue 16: standpoints that see their cells, eq. (5) at x_p, the noise
+  threshold in m^2). Any other change that moves the robot by one bit fails here. The trajectory is float64 (t, x, y, yaw), so the pins hold for the
   versions in constraints.txt on this project's machine kind (x86-64 with AVX-512): another numpy
   build or CPU may round a transcendental function differently.
 - The shortcuts taken by `common.planning.fmm_path` and `common.planning.high_level` give exactly
@@ -31,18 +32,18 @@ from common.planning.fmm_path import _exhausted, _Front, _reuse_bound, _start_cu
 PINNED = {
     "small_seed0_60s": (
         dict(map="small", obstacles=25, seed=0, max_time_s=60.0),
-        dict(monitored_ratio=0.254206, path_length_m=16.0174, steps=600, end_reason="timeout"),
-        "e45ded2ee247b4970ccd27ea50a41c2c8aa13a58048854302d65f6332abbe523",
+        dict(monitored_ratio=0.253767, path_length_m=14.9529, steps=600, end_reason="timeout"),
+        "14dc187019cb9e8e721343dafe4b63b33cd0b6e3f1fb308bf940b050a94ece30",
     ),
     "small_seed1_60s": (
         dict(map="small", obstacles=25, seed=1, max_time_s=60.0),
-        dict(monitored_ratio=0.267369, path_length_m=16.7898, steps=600, end_reason="timeout"),
-        "5ee64474cd81ce9e07cd8afdbdc33c454a8183ee8552ae405ed1659aebcbcdb4",
+        dict(monitored_ratio=0.286938, path_length_m=15.1838, steps=600, end_reason="timeout"),
+        "21def133d98cef9f2b8538be0ea38c69c9c2ef8dca20f632fbc6e181ed03466a",
     ),
     "large_seed1_40s": (  # the exact planner: the corridor is the one approximation (test below)
         dict(map="large", seed=1, max_time_s=40.0),
-        dict(monitored_ratio=0.196228, path_length_m=14.2177, steps=400, end_reason="timeout"),
-        "4f7b873e78a53fc07b47cd25d4cc57ab1991ba634c84d34b192e7c75a190a47b",
+        dict(monitored_ratio=0.196234, path_length_m=14.6268, steps=400, end_reason="timeout"),
+        "16063982c2c21c4674e24827117c0ba680921058049494e1b0845e7fa169c114",
     ),
 }
 

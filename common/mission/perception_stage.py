@@ -69,7 +69,7 @@ class PerceptionStage:
         new_flat = self.observed.update_cells(region)
 
         tracks = self._tracker.update(detections, stamp_s=stamp, region=region)
-        areas = self._areas.update(tracks, region=region)
+        areas = self._areas.update(tracks, region=region, now_s=stamp)
         if self._areas.forgotten_track_ids:  # memory mode (iii): those trajectories are gone for good
             self._tracker.forget(self._areas.forgotten_track_ids)
         self.tracks, self.areas = tracks, areas

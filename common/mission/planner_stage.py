@@ -12,14 +12,12 @@ a steady period (`replan_period_s`).
 from __future__ import annotations
 
 import time
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from common import messages as m
 from common.errors import PlanningError
-from common.geometry import Pose2D
 from common.mission.config import MissionConfig
 from common.mission.convert import area_views, pose_of, visible_obstacles
 from common.offline.plan import OfflinePlan
@@ -28,6 +26,8 @@ from common.planning import fmm_path
 from common.planning.fmm_path import plan_path
 from common.planning.high_level import GoalDecision
 from common.planning.strategies import StrategyConfig, WorldView, make_strategy
+
+_APPROACH_M = 0.5  # the path to the goal this much shorter than before counts as progress, metres
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,7 +58,10 @@ class PlannerStage:
         self._last_plan_s = -np.inf
         self._dense_ids: set[int] = set()
         self._blocked_since_s: float | None = None
-        self._progress: deque[tuple[float, float, float, int]] = deque()  # (t, x, y, observed count)
+        self._progress_s = 0.0  # last time of progress: a newly observed cell, a new goal or a wait
+        self._progress_count = -1  # observed cells at that time
+        self._goals_chosen: set[tuple[int, int]] = set()  # goal cells chosen so far (a new one is progress)
+        self._closest_m = np.inf  # shortest path to the current goal so far, metres
         self._state = "running"
 
     @property
@@ -123,7 +126,7 @@ class PlannerStage:
             self._last_plan_s = now
             replanned = True
             self._update_end_state(decision, now)
-        self._track_progress(now, robot)
+        self._track_progress(now, replanned)
 
         planning_ms = (time.perf_counter() - t0) * 1e3 if replanned else 0.0
         goal = self._goal
@@ -154,6 +157,7 @@ class PlannerStage:
             detail=f"goal={goal.reason if goal else 'none'} blocked={goal.blocked_cells if goal else 0}",
             replanned=replanned,
             planning_ms=float(planning_ms),
+            discarded_cells=self._discard_counts(),
         )
         return PlannerOutput(goal_msg, path_msg, status, discarded)
 
@@ -213,20 +217,32 @@ class PlannerStage:
         else:
             self._blocked_since_s = None
 
-    def _track_progress(self, now: float, robot: Pose2D) -> None:
-        """Stuck: neither moved 0.3 m nor saw a new cell for `stuck_window_s` while a goal exists."""
+    def _discard_counts(self) -> np.ndarray:
+        counts = getattr(self._strategy, "discarded_cells", None) or {}
+        return np.array([int(counts.get(r, 0)) for r in m.DISCARD_REASONS], dtype=np.int64)
+
+    def _track_progress(self, now: float, replanned: bool) -> None:
+        """Stuck: no progress for `stuck_window_s` -- no newly observed cell, no new goal, no wait, and
+        the path to the goal not `_APPROACH_M` shorter than it has been.
+
+        Displacement is not progress: a robot driving a loop it cannot leave is stuck too.
+        """
         count = int(self.observed.observed_count)
-        self._progress.append((now, robot.x_m, robot.y_m, count))
-        window = self._cfg.stuck_window_s
-        while len(self._progress) > 1 and now - self._progress[1][0] >= window:
-            self._progress.popleft()
-        t_old, x_old, y_old, c_old = self._progress[0]
-        waiting = self._goal is not None and self._goal.reason in ("waiting", "none_reachable")
-        if (
-            self._state == "running"
-            and not waiting
-            and now - t_old >= window
-            and np.hypot(robot.x_m - x_old, robot.y_m - y_old) < 0.3
-            and count == c_old
-        ):
+        goal = self._goal
+        fresh_goal = closer = False
+        if replanned and goal is not None and goal.reason == "new" and goal.goal_rc not in self._goals_chosen:
+            self._goals_chosen.add(goal.goal_rc)
+            self._closest_m = np.inf
+            fresh_goal = True
+        if replanned and len(self._path_xy) > 0:
+            # the way left to the goal: a robot on a long drive through seen space is progressing
+            left_m = float(np.hypot(*np.diff(self._path_xy, axis=0).T).sum())
+            if left_m < self._closest_m - _APPROACH_M:
+                self._closest_m = left_m
+                closer = True
+        waiting = replanned and goal is not None and goal.reason in ("waiting", "none_reachable")
+        progressed = count != self._progress_count or fresh_goal or closer or waiting
+        if progressed:
+            self._progress_s, self._progress_count = now, count
+        elif self._state == "running" and now - self._progress_s >= self._cfg.stuck_window_s:
             self._state = "stuck"

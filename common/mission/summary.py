@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from common import messages as m
 from common.mission.sim_side import SimulationSide
 
 # Fields that measure this machine, not the mission: excluded when comparing two runs.
@@ -51,6 +52,10 @@ def build_summary(
         "visibility_range_m": setup.visibility_range_m,
         "end_reason": side.end_reason or "stopped",
         "monitored_ratio": round(float(status.monitored_ratio), 6) if status is not None else 0.0,
+        # target cells the planner gave up on, by reason (common.messages.DISCARD_REASONS)
+        "discarded_cells": dict(
+            zip(m.DISCARD_REASONS, (int(v) for v in status.discarded_cells), strict=True)
+        ) if status is not None else dict.fromkeys(m.DISCARD_REASONS, 0),
         "collided": side.end_reason == "collision",
         "collision_with": side.collision_with,
         "path_length_m": round(side.metrics.path_length_m, 4),

@@ -73,6 +73,7 @@ class DynamicAreaConfig:
     in_sight_fraction: float = 0.5  # an area is in sight when more than this of its cells are visible
     min_area_m2: float = 0.01  # polygons smaller than this are ignored as noise, m^2
     buffer_quad_segs: int = 4  # segments per quarter circle when buffering polygons
+    out_of_sight_horizon_s: float = 30.0  # a track unseen this long no longer counts in a density, s
 
     def __post_init__(self) -> None:
         if self.memory_mode not in MEMORY_MODES:
@@ -85,7 +86,10 @@ class DynamicAreaConfig:
             raise ConfigError(
                 f"dynamic_areas.in_sight_fraction must be in [0, 1), got {self.in_sight_fraction!r}"
             )
-        for name in ("margin_m", "projection_s", "projection_min_speed_mps", "min_area_m2"):
+        names = (
+            "margin_m", "projection_s", "projection_min_speed_mps", "min_area_m2", "out_of_sight_horizon_s"
+        )
+        for name in names:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"dynamic_areas.{name} must be a non-negative number, got {v!r}")
@@ -455,8 +459,14 @@ class DynamicAreaBuilder:
         return polys, members
 
     # -- main entry -----------------------------------------------------------------
-    def update(self, tracks, *, region: VisibleRegion | CastRegion) -> tuple[DynamicArea, ...]:
-        """Alg. 3 lines 4-7 plus merging, density and the memory mode; areas sorted by id."""
+    def update(
+        self, tracks, *, region: VisibleRegion | CastRegion, now_s: float | None = None
+    ) -> tuple[DynamicArea, ...]:
+        """Alg. 3 lines 4-7 plus merging, density and the memory mode; areas sorted by id.
+
+        ``now_s`` (the scan's stamp) ages the tracks out of sight: one not seen for longer than
+        ``out_of_sight_horizon_s`` stays alive for the tracker but no longer counts in a density.
+        """
         cfg, grid = self.cfg, self.grid
         self._cycle += 1
         tracks = tuple(tracks)
@@ -488,7 +498,8 @@ class DynamicAreaBuilder:
             self._merge_memo = (*merge_in, tuple(polys), tuple(tuple(m) for m in members))
 
         # 4: rasterise (cached), density, visibility.
-        alive = [t for t in tracks if t.alive]
+        horizon = -math.inf if now_s is None else float(now_s) - cfg.out_of_sight_horizon_s
+        alive = [t for t in tracks if t.alive and (t.visible or t.last_seen_s >= horizon)]
         apos = np.array([t.position_xy for t in alive]).reshape(-1, 2)
         avis = np.array([t.visible for t in alive], dtype=bool)
         alive_by_id = {t.track_id: t for t in alive}

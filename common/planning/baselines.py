@@ -40,7 +40,9 @@ from scipy import ndimage
 
 from common.errors import ConfigError
 from common.offline.plan import partition_of
-from common.planning.high_level import GoalDecision, empty_decision, source_cell
+from common.planning.goal_geometry import source_cell
+from common.planning.high_level import GoalDecision, empty_decision
+from common.planning.standpoints import StandpointConfig, TriedStandpoints
 from common.planning.strategies import MadaStrategy, StrategyConfig
 from common.planning.velocity_map import VelocityMapConfig, velocity_map
 
@@ -94,24 +96,28 @@ class GreedyStrategy:
         self._vm_cfg = VelocityMapConfig(safety_factor=cfg.safety_factor, robot_radius_m=robot.radius_m)
         grid = plan.grid
         self._shape = tuple(grid.shape)
-        h, w = self._shape
+        w = self._shape[1]
         self._res = float(grid.resolution_m)
         self._free = np.asarray(grid.free, dtype=bool)
         self._cspace = np.asarray(plan.cspace_free, dtype=bool)
         near = np.asarray(plan.nearest_cspace_rc, dtype=np.int64)
         self._near_flat = (near[..., 0] * w + near[..., 1]).ravel()
         self._labels_flat = np.asarray(plan.partitions.labels, dtype=np.int64).ravel()
-        self._tried = np.zeros(h * w, dtype=bool)
+        # Alg. 2's "not tried", the one rule every strategy shares (common.planning.standpoints)
+        self._tried_discs = TriedStandpoints(
+            self._shape, resolution_m=self._res, radius_m=StandpointConfig().tried_radius_m
+        )
+        self._tried = self._tried_discs.flat
         self._goal: _FrontierGoal | None = None
 
     @property
     def tried_mask(self) -> np.ndarray:
-        """bool [H, W]: standpoints the robot has already reached (a copy)."""
+        """bool [H, W]: standpoints ruled out because a goal within the tried radius was reached (a copy)."""
         return self._tried.reshape(self._shape).copy()
 
     def reset(self) -> None:
         self._goal = None
-        self._tried[:] = False
+        self._tried_discs.reset()
 
     def velocity_map(self, view: WorldView) -> np.ndarray:
         """Eq. (6) with no dynamic area: the static speed, 0 on the inflated visible obstacles."""
@@ -187,14 +193,8 @@ class GreedyStrategy:
 
     # -- internals -------------------------------------------------------------------------
     def _mark_tried(self, rc: tuple[int, int]) -> None:
-        """The goal and every C-space cell within the goal tolerance of it are visited standpoints."""
-        h, w = self._shape
-        k = math.floor(self._cfg.goal_tolerance_m / self._res + 1e-9)
-        r0, r1, c0, c1 = max(0, rc[0] - k), min(h, rc[0] + k + 1), max(0, rc[1] - k), min(w, rc[1] + k + 1)
-        rr, cc = np.mgrid[r0:r1, c0:c1]
-        near = ((rr - rc[0]) ** 2 + (cc - rc[1]) ** 2 <= k * k) & self._cspace[r0:r1, c0:c1]
-        self._tried[(rr[near] * w + cc[near]).ravel()] = True
-        self._tried[rc[0] * w + rc[1]] = True
+        """The goal and every cell within the tried radius of it are visited standpoints."""
+        self._tried_discs.mark(rc)
 
     def _frontier(self, rem_flat: np.ndarray) -> np.ndarray:
         """Flat indices of the remaining cells 8-adjacent to a free, non-remaining cell."""

@@ -30,22 +30,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
-import skfmm
 from scipy import ndimage, sparse
 from scipy.sparse.csgraph import dijkstra
 
 from common.cells import nonzero_rc
 from common.errors import ConfigError
+from common.messages import DISCARD_REASONS
+from common.planning.goal_geometry import Occluders, source_cell, sum_to_root, travel_time_at
+from common.planning.standpoints import StandpointConfig, TriedStandpoints, Viewsheds
 
 if TYPE_CHECKING:
     from common.offline.plan import OfflinePlan
 
 _EIGHT = np.ones((3, 3), dtype=bool)
-_SOURCE_SEARCH_M = 2.0  # radius searched for a passable source cell when the robot's cell has F = 0
-_LOS_BATCH = 4_000_000  # max samples per vectorised line-of-sight batch (memory bound)
+_LATTICE_M = 0.1  # spacing of the candidate standpoints tested for a group, metres
 
 
 @dataclass(frozen=True)
@@ -53,26 +54,24 @@ class HighLevelConfig:
     visibility_range_m: float  # r_v, sensor visibility range, metres (required)
     v_max_mps: float = 0.5  # robot maximum linear speed for eq. (3)-(5), m/s
     goal_tolerance_m: float = 0.3  # robot within this distance of the goal has arrived, metres
-    min_group_cells: int = 4  # unseen groups smaller than this (cells) are wall-corner noise: discarded
+    min_group_m2: float = 0.04  # unseen groups smaller than this are wall-corner noise: discarded, m^2
     wait_scale: float = 2.0  # the factor 2 of eq. (5), dimensionless
-    static_los_discard: bool = True  # do not wait for cells hidden from the goal in the static map
+    settle_s: float = 1.0  # eq. (5) at a goal: after this long, cells no person hides are not waited for, s
+    cut_off_groups: int = 8  # groups tested per call for a pose seeing them when the tree reaches none
 
     def __post_init__(self) -> None:
         for name in ("visibility_range_m", "v_max_mps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"high_level.{name} must be a positive number, got {v!r}")
-        for name in ("goal_tolerance_m", "wait_scale"):
+        for name in ("goal_tolerance_m", "wait_scale", "settle_s", "min_group_m2"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"high_level.{name} must be a non-negative number, got {v!r}")
-        g = self.min_group_cells
-        if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 1:
-            raise ConfigError(f"high_level.min_group_cells must be an integer >= 1, got {g!r}")
-        if not isinstance(self.static_los_discard, bool):
-            raise ConfigError(
-                f"high_level.static_los_discard must be true or false, got {self.static_los_discard!r}"
-            )
+        for name in ("cut_off_groups",):
+            g = getattr(self, name)
+            if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 1:
+                raise ConfigError(f"high_level.{name} must be an integer >= 1, got {g!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,7 +87,7 @@ class GoalDecision:
     discard_mask: np.ndarray | None  # bool [H, W]: cells discarded by this call (caller applies them)
     blocked_cells: int  # remaining cells that are unreachable now
     t_wait_s: float | None = None  # eq. (5) waiting time, seconds, while waiting
-    goal_kind: str | None = None  # "x_p" (Alg. 2 line 2) or "group" (Alg. 2 lines 4-6)
+    goal_kind: str | None = None  # "x_p" (Alg. 2 line 2), "group" (lines 4-6) or "lookout" (a dense area)
 
 
 @dataclass
@@ -97,14 +96,15 @@ class _Goal:
     flat: int
     xy: tuple[float, float]
     partition: int
-    kind: str  # "x_p" | "group"
+    kind: str  # "x_p" | "group" | "lookout"
     branch: tuple[int, ...]
     branch_costs: np.ndarray
-    box: tuple[slice, slice]  # bbox of the target cells
+    box: tuple[slice, slice]  # bbox of the target cells (absolute slices with start and stop)
     target: np.ndarray | None  # bool mask in box for a group goal; None = live partition cells
     wait_start_s: float | None = None
     t_wait_s: float | None = None
     wait_cells: np.ndarray | None = None  # flat indices waited for (eq. 5)
+    area_id: int = -1  # the dense area a lookout watches
 
 
 def monitoring_cost(
@@ -133,75 +133,12 @@ def monitoring_cost(
     return np.where(unseen > 0, cost, 0.0)
 
 
-def visible_from(
-    blocked: np.ndarray, source_rc: tuple[int, int], cells_rc: np.ndarray, *, max_range_cells: float
-) -> np.ndarray:
-    """Static line of sight from ``source_rc``: bool [M], cell centres within ``max_range_cells``.
-
-    Rays are sampled every half cell on ``blocked`` (vectorised, in batches). With few cells, one ray
-    per cell; with many, one ray per cell of the perimeter of the cells' bounding box, marking every
-    cell a ray crosses before its first blocked sample (cost ~ perimeter x length, not cells x length).
-    """
-    cells = np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2)
-    out = np.zeros(cells.shape[0], dtype=bool)
-    if cells.shape[0] == 0:
-        return out
-    src = np.asarray(source_rc, dtype=np.int64).reshape(2)
-    d = (cells - src).astype(np.float64)
-    near = np.flatnonzero(np.hypot(d[:, 0], d[:, 1]) <= max_range_cells + 1e-9)
-    if near.size == 0:
-        return out
-    lo, hi = cells[near].min(axis=0), cells[near].max(axis=0)
-    n_perim = 2 * int((hi - lo).sum()) + 4
-    if near.size <= n_perim:
-        _cast(blocked, src, cells[near], max_range_cells, per_cell=out, index=near)
-        return out
-    r = np.arange(lo[0], hi[0] + 1)
-    c = np.arange(lo[1], hi[1] + 1)
-    ends = np.unique(
-        np.concatenate(
-            [
-                np.stack([r, np.full_like(r, lo[1])], 1),
-                np.stack([r, np.full_like(r, hi[1])], 1),
-                np.stack([np.full_like(c, lo[0]), c], 1),
-                np.stack([np.full_like(c, hi[0]), c], 1),
-            ]
-        ),
-        axis=0,
-    )
-    seen = np.zeros((int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)), dtype=bool)
-    _cast(blocked, src, ends, max_range_cells, mark=seen, origin=lo)
-    out[near] = seen[cells[near, 0] - lo[0], cells[near, 1] - lo[1]]
-    return out
-
-
-def _cast(blocked, src, ends, max_range_cells, *, per_cell=None, index=None, mark=None, origin=None) -> None:
-    """Rays src -> ends (cell centres). per_cell[index] = end visible; or mark the cells seen in ``mark``."""
-    h, w = blocked.shape
-    d = (ends - src).astype(np.float64)
-    length = np.hypot(d[:, 0], d[:, 1])
-    n_s = math.ceil(float(length.max()) * 2.0) + 2
-    t = np.linspace(0.0, 1.0, n_s)
-    step = max(1, _LOS_BATCH // n_s)
-    r0, c0 = src[0] + 0.5, src[1] + 0.5
-    for s in range(0, ends.shape[0], step):
-        sl = slice(s, s + step)
-        rr = np.clip(np.floor(r0 + d[sl, 0, None] * t), 0, h - 1).astype(np.intp)
-        cc = np.clip(np.floor(c0 + d[sl, 1, None] * t), 0, w - 1).astype(np.intp)
-        clear = ~blocked[rr, cc]
-        if per_cell is not None:
-            per_cell[index[sl]] = clear.all(axis=1)
-            continue
-        ok = np.logical_and.accumulate(clear, axis=1) & (length[sl, None] * t <= max_range_cells + 1e-9)
-        mr, mc = rr[ok] - origin[0], cc[ok] - origin[1]
-        inside = (mr >= 0) & (mr < mark.shape[0]) & (mc >= 0) & (mc < mark.shape[1])
-        mark[mr[inside], mc[inside]] = True
-
-
 class HighLevelPlanner:
     """Sec. 7.1: tree, branch (eq. 2-4), partition, goal (Alg. 2) and wait (eq. 5), with state."""
 
-    def __init__(self, plan: OfflinePlan, cfg: HighLevelConfig) -> None:
+    def __init__(
+        self, plan: OfflinePlan, cfg: HighLevelConfig, standpoints: StandpointConfig | None = None
+    ) -> None:
         self._plan = plan
         self._cfg = cfg
         grid = plan.grid
@@ -219,11 +156,12 @@ class HighLevelPlanner:
         self._d_max = np.asarray(parts.d_max_m, dtype=np.float64)
         near = np.asarray(plan.nearest_cspace_rc, dtype=np.int64)
         self._near_flat = (near[..., 0] * w + near[..., 1]).ravel()
-        self._cspace_flat = np.asarray(plan.cspace_free, dtype=bool).ravel()
-        self._blocked = np.asarray(grid.blocked, dtype=bool)
+        self._cspace = np.asarray(plan.cspace_free, dtype=bool)
         self._res = float(grid.resolution_m)
         self._grid = grid
         self._boxes = ndimage.find_objects(self._labels + 1, max_label=self._n)
+        self._full_box = (slice(0, h), slice(0, w))
+        self._min_group_cells = max(1, math.ceil(cfg.min_group_m2 / self._res**2 - 1e-9))
         edges = np.asarray(plan.graph.edges, dtype=np.int64).reshape(-1, 2)
         self._edges = edges
         self._edge_codes = np.minimum(edges[:, 0], edges[:, 1]) * max(self._n, 1) + np.maximum(
@@ -240,9 +178,15 @@ class HighLevelPlanner:
         self._border_code = np.minimum(la[keep], lb[keep]) * max(self._n, 1) + np.maximum(la[keep], lb[keep])
         xp_flat = self._points_rc[:, 0] * w + self._points_rc[:, 1]
         self._xp_goal_flat = self._near_flat[xp_flat] if self._n else np.zeros(0, np.int64)
-        self._tried = np.zeros(h * w, dtype=bool)  # goal cells already visited (Alg. 2 "not tried")
+        sp = StandpointConfig() if standpoints is None else standpoints
+        self._views = Viewsheds(grid, visibility_range_m=cfg.visibility_range_m, cfg=sp)
+        self._tried = TriedStandpoints(self._shape, resolution_m=self._res, radius_m=sp.tried_radius_m)
+        self._lookouts = TriedStandpoints(self._shape, resolution_m=self._res, radius_m=sp.tried_radius_m)
+        self._looked: set[int] = set()  # dense areas watched from a lookout since the last progress
+        self._static_reach: np.ndarray | None = None  # bool [H*W]: C-space cells reachable without people
         self._goal: _Goal | None = None
         self._comp_cache: list | None = None  # [passable, labels, label of the last src, its 2 masks]
+        self.discarded_cells = dict.fromkeys(DISCARD_REASONS, 0)  # cells discarded so far, by reason
 
     def __getstate__(self) -> dict:
         """Pickled without the component cache (a pure cache, rebuilt on the next call)."""
@@ -261,12 +205,14 @@ class HighLevelPlanner:
 
     @property
     def tried_mask(self) -> np.ndarray:
-        """bool [H, W]: goal cells the robot has already reached (read-only copy)."""
-        return self._tried.reshape(self._shape).copy()
+        """bool [H, W]: standpoints ruled out because a goal within the tried radius was visited."""
+        return self._tried.flat.reshape(self._shape).copy()
 
     def reset(self) -> None:
         self._goal = None
-        self._tried[:] = False
+        self._tried.reset()
+        self._lookouts.reset()
+        self._looked.clear()
 
     # -- main entry ------------------------------------------------------------------------
     def plan_goal(
@@ -279,13 +225,14 @@ class HighLevelPlanner:
         force: bool = False,
         occluders_xy: np.ndarray | None = None,
         occluder_radii_m: np.ndarray | None = None,
+        dense_areas: tuple[tuple[int, np.ndarray], ...] = (),
     ) -> GoalDecision:
         """Run Sec. 7.1 for the robot at ``robot_xy`` (world metres); see the module docstring.
 
         ``occluders_xy`` (the visible moving obstacles, with ``occluder_radii_m``) decide what the
-        eq. (5) wait is for: on arrival, only cells whose line of sight from the goal passes through
-        an obstacle are waited for; cells in plain static line of sight with nobody in between
-        cannot be revealed by waiting and are discarded at once. None keeps the paper's rule.
+        eq. (5) wait is for: cells whose line of sight from the goal passes through an obstacle.
+        ``dense_areas`` ((area id, cells (row, col)) of each dense dynamic area) are watched from a
+        lookout when everything left is cut off by them.
         """
         remaining = np.asarray(remaining, dtype=bool)
         speed = np.asarray(speed, dtype=np.float64)
@@ -297,6 +244,7 @@ class HighLevelPlanner:
         rem = remaining & self._in_partition
         rem_flat = rem.ravel()
         discard = np.zeros(h * w, dtype=bool)
+        occ = Occluders.of(occluders_xy, occluder_radii_m)
 
         passable = speed > 0
         src = self._source_cell(np.asarray(robot_xy, dtype=np.float64).reshape(2), passable)
@@ -304,53 +252,14 @@ class HighLevelPlanner:
             comp_ok = comp_near = np.zeros(h * w, dtype=bool)
         else:
             comp_ok, comp_near = self._component(passable, src)
+            if self._static_reach is None:
+                self._static_reach = self._static_component(src)
 
-        # current goal: stickiness, arrival and the eq. (5) wait
-        g = self._goal
-        if g is not None and (force or src is None or not comp_ok[g.flat]):
-            g = None
-        if g is not None:
-            tgt = self._target_flat(g, rem)
-            if tgt.size == 0:
-                g = None
-            elif g.wait_start_s is not None:
-                waited = g.wait_cells[rem_flat[g.wait_cells]]
-                if waited.size == 0:
-                    g = None
-                elif now_s - g.wait_start_s >= g.t_wait_s:
-                    discard[waited] = True  # eq. (5): discard the occluded points
-                    g = None
-                else:
-                    self._goal = g
-                    return self._decision(g, "waiting", rem_flat, comp_near, discard)
-            elif math.hypot(robot_xy[0] - g.xy[0], robot_xy[1] - g.xy[1]) <= self._cfg.goal_tolerance_m:
-                self._tried[g.flat] = True
-                if self._cfg.static_los_discard:
-                    rc = np.stack(np.divmod(tgt, w), axis=1)
-                    vis = tgt[
-                        visible_from(
-                            self._blocked, g.rc, rc, max_range_cells=self._cfg.visibility_range_m / self._res
-                        )
-                    ]
-                else:
-                    vis = tgt
-                if vis.size and occluders_xy is not None:
-                    occl = _occluded(
-                        self._cells_xy(vis), g.xy, np.asarray(occluders_xy, dtype=np.float64).reshape(-1, 2),
-                        np.asarray(occluder_radii_m, dtype=np.float64).reshape(-1),
-                    )
-                    discard[vis[~occl]] = True
-                    vis = vis[occl]
-                if vis.size:
-                    g.wait_start_s = float(now_s)
-                    g.t_wait_s = self._cfg.wait_scale * float(self._d_max[g.partition]) / self._cfg.v_max_mps
-                    g.wait_cells = vis
-                    self._goal = g
-                    return self._decision(g, "waiting", rem_flat, comp_near, discard)
-                g = None  # nothing left here that waiting can reveal: re-select (goal now tried)
-            else:
-                self._goal = g
-                return self._decision(g, "kept", rem_flat, comp_near, discard)
+        kept = self._current_goal(
+            robot_xy, rem, rem_flat, comp_ok, comp_near, discard, force, src, now_s, occ
+        )
+        if kept is not None:
+            return kept
         self._goal = None
         rem_flat &= ~discard
 
@@ -358,32 +267,88 @@ class HighLevelPlanner:
             return self._empty("complete", 0, discard)
         idx = np.flatnonzero(rem_flat)
         reach = comp_near[idx]
-        blocked_cells = int(idx.size - np.count_nonzero(reach))
-        if src is None or not reach.any():
-            return self._empty("none_reachable", blocked_cells, discard)
-        lab = self._labels_flat[idx]
-        rem_count = np.bincount(lab, minlength=self._n).astype(np.int64)
-        reach_count = np.bincount(lab[reach], minlength=self._n).astype(np.int64)
-
-        root = self._root_partition(src)
-        parent, in_tree = self._tree(root, comp_ok)
+        if src is None:
+            return self._empty("none_reachable", int(idx.size - np.count_nonzero(reach)), discard)
         src_rc = (int(src[0]), int(src[1]))
-        for _ in range(self._n + 1):
-            if not reach_count.any():
-                break
-            branch, costs, p_star = self._select_partition(root, parent, in_tree, rem_count, reach_count)
-            goal = self._goal_in_partition(
-                p_star, rem_flat, comp_ok, discard, rem_count, reach_count, src_rc, speed, branch, costs
-            )
+        if reach.any():
+            goal = self._select(src_rc, idx, reach, rem_flat, comp_ok, discard, speed)
             if goal is not None:
+                self._looked.clear()
                 self._goal = goal
                 return self._decision(goal, "new", rem_flat, comp_near, discard)
+        # nothing reachable by the tree: groups seen through a gap, then a lookout on the dense areas
+        goal = self._cut_off_goal(src_rc, rem_flat, comp_ok, discard, speed, dense_areas)
+        if goal is not None:
+            self._goal = goal
+            return self._decision(goal, "new", rem_flat, comp_near, discard)
         if not rem_flat.any():
             return self._empty("complete", 0, discard)
         idx = np.flatnonzero(rem_flat)
-        return self._empty(
-            "none_reachable", int(idx.size - np.count_nonzero(comp_near[idx])), discard
-        )
+        return self._empty("none_reachable", int(idx.size - np.count_nonzero(comp_near[idx])), discard)
+
+    # -- the current goal: stickiness, arrival and eq. (5) ------------------------------------
+    def _current_goal(self, robot_xy, rem, rem_flat, comp_ok, comp_near, discard, force, src, now_s, occ):
+        g = self._goal
+        if g is None or force or src is None or not comp_ok[g.flat]:
+            return None
+        if g.kind == "lookout":
+            if g.wait_start_s is not None:
+                if now_s - g.wait_start_s >= g.t_wait_s:
+                    return None  # watched long enough: re-plan (the memory mode may have released it)
+                return self._decision(g, "waiting", rem_flat, comp_near, discard)
+            if self._arrived(robot_xy, g):
+                self._lookouts.mark(g.rc)
+                self._looked.add(int(g.area_id))
+                g.wait_start_s = float(now_s)
+                g.t_wait_s = self._t_wait(g.partition)
+                return self._decision(g, "waiting", rem_flat, comp_near, discard)
+            return self._decision(g, "kept", rem_flat, comp_near, discard)
+        tgt = self._target_flat(g, rem)
+        if tgt.size == 0:
+            return None
+        if g.wait_start_s is not None:
+            waited = g.wait_cells[rem_flat[g.wait_cells]]
+            if waited.size == 0:
+                return None
+            elapsed = now_s - g.wait_start_s
+            if elapsed >= g.t_wait_s:
+                self._discard(discard, waited, "waited")  # eq. (5): discard the occluded points
+                return None
+            if elapsed >= self._cfg.settle_s:
+                # settled at the goal: what no person hides cannot be revealed by waiting
+                free_view = waited[~occ.hide(self._cells_xy(waited), g.xy)]
+                self._discard(discard, free_view, "unrevealed")
+                g.wait_cells = waited[~np.isin(waited, free_view)]
+                if g.wait_cells.size == 0:
+                    return None
+            return self._decision(g, "waiting", rem_flat, comp_near, discard)
+        if not self._arrived(robot_xy, g):
+            return self._decision(g, "kept", rem_flat, comp_near, discard)
+        self._tried.mark(g.rc)
+        rc = np.stack(np.divmod(tgt, self._shape[1]), axis=1)
+        seen = self._views.seen_from(g.rc, rc)
+        if g.kind == "x_p":
+            self._discard(discard, tgt[~seen], "hidden_from_xp")  # eq. (5): what x_p cannot see
+        vis = tgt[seen]
+        if vis.size == 0:
+            return None
+        g.wait_start_s = float(now_s)
+        g.t_wait_s = self._t_wait(g.partition)
+        g.wait_cells = vis
+        return self._decision(g, "waiting", rem_flat, comp_near, discard)
+
+    def _arrived(self, robot_xy, g: _Goal) -> bool:
+        return math.hypot(robot_xy[0] - g.xy[0], robot_xy[1] - g.xy[1]) <= self._cfg.goal_tolerance_m
+
+    def _t_wait(self, partition: int) -> float:
+        """Eq. (5): t_wait = 2 d_max / v_max (the factor is ``wait_scale``)."""
+        return self._cfg.wait_scale * float(self._d_max[partition]) / self._cfg.v_max_mps
+
+    def _discard(self, discard: np.ndarray, flat: np.ndarray, reason: str) -> None:
+        flat = np.asarray(flat, dtype=np.int64)
+        if flat.size:
+            self.discarded_cells[reason] += int(np.count_nonzero(~discard[flat]))
+            discard[flat] = True
 
     # -- Sec. 7.1.1 ------------------------------------------------------------------------
     def _component(self, passable: np.ndarray, src: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -393,7 +358,7 @@ class HighLevelPlanner:
         The labelling is kept with the ``passable`` it was made for and reused while the passable set
         is the same (no dynamic obstacle moved): the same component, without a full-map label.
         """
-        c = getattr(self, "_comp_cache", None)  # absent in planners pickled before it existed
+        c = self._comp_cache
         if c is None or not np.array_equal(c[0], passable):
             comp, _ = ndimage.label(passable)
             c = self._comp_cache = [passable.copy(), comp, -1, None]
@@ -405,6 +370,14 @@ class HighLevelPlanner:
             near_ok.setflags(write=False)
             c[2], c[3] = lab, (ok, near_ok)
         return c[3]
+
+    def _static_component(self, src: tuple[int, int]) -> np.ndarray:
+        """bool [H*W]: the C-space cells 4-connected to the robot's first cell (no people)."""
+        comp, _ = ndimage.label(self._cspace)
+        lab = int(comp.ravel()[self._near_flat[src[0] * self._shape[1] + src[1]]])
+        out = (comp == lab).ravel() if lab > 0 else self._cspace.ravel().copy()
+        out.setflags(write=False)
+        return out
 
     def _source_cell(self, robot_xy: np.ndarray, passable: np.ndarray) -> tuple[int, int] | None:
         return source_cell(self._plan.grid, robot_xy, passable)
@@ -432,6 +405,24 @@ class HighLevelPlanner:
         return parent, np.isfinite(dist)
 
     # -- Sec. 7.1.2 / 7.1.3 ------------------------------------------------------------------
+    def _select(self, src_rc, idx, reach, rem_flat, comp_ok, discard, speed) -> _Goal | None:
+        """Branch, partition and goal (eq. 2-4, Alg. 2) over the partitions with reachable cells."""
+        lab = self._labels_flat[idx]
+        rem_count = np.bincount(lab, minlength=self._n).astype(np.int64)
+        reach_count = np.bincount(lab[reach], minlength=self._n).astype(np.int64)
+        root = self._root_partition(src_rc)
+        parent, in_tree = self._tree(root, comp_ok)
+        for _ in range(self._n + 1):
+            if not reach_count.any():
+                return None
+            branch, costs, p_star = self._select_partition(root, parent, in_tree, rem_count, reach_count)
+            goal = self._goal_in_partition(
+                p_star, rem_flat, comp_ok, discard, rem_count, reach_count, src_rc, speed, branch, costs
+            )
+            if goal is not None:
+                return goal
+        return None
+
     def _select_partition(self, root, parent, in_tree, rem_count, reach_count):
         cfg = self._cfg
         cm = monitoring_cost(
@@ -447,7 +438,7 @@ class HighLevelPlanner:
         step[has_par] = (
             np.hypot(*(self._points_xy[has_par] - self._points_xy[parent[has_par]]).T) / cfg.v_max_mps
         )
-        ct_b, cm_b = _sum_to_root(parent, step), _sum_to_root(parent, cm)
+        ct_b, cm_b = sum_to_root(parent, step), sum_to_root(parent, cm)
         costs = np.where(in_tree & (reach_count > 0), ct_b + cm_b, np.inf)
         direct = (~in_tree) & (reach_count > 0)  # reachable by FMM but not via G_P (should not happen)
         if direct.any():
@@ -469,70 +460,146 @@ class HighLevelPlanner:
         self, p, rem_flat, comp_ok, discard, rem_count, reach_count, src_rc, speed, branch, costs
     ) -> _Goal | None:
         cfg = self._cfg
-        _h, w = self._shape
+        w = self._shape[1]
         box = self._boxes[p]
-        sub_lab = self._labels[box]
-        sub = rem_flat.reshape(self._shape)[box] & (sub_lab == p)
-        xp_goal = int(self._xp_goal_flat[p])
-        if cfg.visibility_range_m >= self._d_max[p] and comp_ok[xp_goal] and not self._tried[xp_goal]:
-            ok = True
-            if cfg.static_los_discard:
-                rr, cc = nonzero_rc(sub)
-                cells = np.stack([rr + box[0].start, cc + box[1].start], axis=1)
-                ok = bool(
-                    visible_from(
-                        self._blocked,
-                        divmod(xp_goal, w),
-                        cells,
-                        max_range_cells=cfg.visibility_range_m / self._res,
-                    ).any()
-                )
-                if not ok:
-                    self._tried[xp_goal] = True  # x_p cannot see any of them: use the groups
-            if ok:
-                return self._make_goal(xp_goal, p, "x_p", branch, costs, box, None)
+        sub = rem_flat.reshape(self._shape)[box] & (self._labels[box] == p)
         glab, n_groups = ndimage.label(sub, structure=_EIGHT)
         rr, cc = nonzero_rc(sub)
         flat = (rr + box[0].start) * w + (cc + box[1].start)
         gid = glab[rr, cc]
         sizes = np.bincount(gid, minlength=n_groups + 1)
-        near = self._near_flat[flat]
-        reach = comp_ok[near]
-        elig = reach & ~self._tried[near]
-        n_reach = np.bincount(gid[reach], minlength=n_groups + 1)
-        n_elig = np.bincount(gid[elig], minlength=n_groups + 1)
-        # small groups: noise (all cells); groups whose every reachable standpoint was already tried:
-        # their reachable cells cannot be seen from where the robot can stand (unreachable ones stay)
-        small = sizes < cfg.min_group_cells
-        exhausted = (n_reach > 0) & (n_elig == 0)
-        drop_group = small | exhausted
-        drop_group[0] = False
-        drop = small[gid] | (exhausted[gid] & reach)
-        if drop.any():
-            dropped = flat[drop]
-            discard[dropped] = True
-            rem_flat[dropped] = False
-            lab = self._labels_flat[dropped]
-            rem_count -= np.bincount(lab, minlength=self._n)
-            reach_count -= np.bincount(lab[reach[drop]], minlength=self._n)
-        good = np.flatnonzero((n_elig > 0) & ~drop_group)
-        if good.size == 0:
-            reach_count[p] = 0  # every reachable cell of p is dropped; unreachable ones stay blocked
+        # groups below min_group_cells are wall-corner noise, for x_p and group goals alike
+        noise = sizes[gid] < self._min_group_cells
+        if noise.any():
+            self._drop(flat[noise], "noise", rem_flat, discard, rem_count, reach_count, comp_ok)
+            flat, gid = flat[~noise], gid[~noise]
+            sub = sub & ~np.isin(glab, np.flatnonzero(sizes < self._min_group_cells))
+        if flat.size == 0:
+            reach_count[p] = 0
             return None
-        g_star = int(good[np.argmin(sizes[good])])
-        cand = near[(gid == g_star) & elig]
-        cand = np.unique(cand)
-        best = self._nearest_by_travel_time(src_rc, cand, speed)
-        target = glab == g_star
-        return self._make_goal(best, p, "group", branch, costs, box, target)
+        xp_goal = int(self._xp_goal_flat[p])
+        if cfg.visibility_range_m >= self._d_max[p] and comp_ok[xp_goal] and not self._tried.flat[xp_goal]:
+            cells = np.stack(np.divmod(flat, w), axis=1)
+            if self._views.seen_from(divmod(xp_goal, w), cells).any():
+                return self._make_goal(xp_goal, p, "x_p", branch, costs, box, None)
+            self._tried.mark(divmod(xp_goal, w))  # x_p sees none of them: the groups' own standpoints
+        order = np.argsort(sizes[1:], kind="stable") + 1  # Alg. 2 line 5: the smallest group first
+        for g_id in order:
+            if sizes[g_id] < self._min_group_cells:
+                continue
+            cells_flat = flat[gid == g_id]
+            goal_flat = self._standpoint(cells_flat, src_rc, comp_ok, discard, rem_flat, speed)
+            if goal_flat is None:
+                dropped = cells_flat[discard[cells_flat]]
+                if dropped.size:
+                    self._drop(dropped, None, rem_flat, discard, rem_count, reach_count, comp_ok)
+                continue
+            return self._make_goal(goal_flat, p, "group", branch, costs, box, glab == g_id)
+        reach_count[p] = 0  # no group of p has a standpoint the robot can reach now
+        return None
+
+    def _drop(self, flat, reason, rem_flat, discard, rem_count, reach_count, comp_ok) -> None:
+        """Discard ``flat`` (already counted when ``reason`` is None) and update the counts."""
+        if reason is not None:
+            self._discard(discard, flat, reason)
+        rem_flat[flat] = False
+        lab = self._labels_flat[flat]
+        rem_count -= np.bincount(lab, minlength=self._n)
+        reach_count -= np.bincount(lab[comp_ok[self._near_flat[flat]]], minlength=self._n)
+        np.maximum(reach_count, 0, out=reach_count)
+
+    def _standpoint(self, cells_flat, src_rc, comp_ok, discard, rem_flat, speed) -> int | None:
+        """Alg. 2 line 6 with visibility: the reachable, untried C-space cell of minimum D_r that sees
+        some of ``cells_flat``. None when there is none: the cells are discarded when no pose the
+        robot could ever reach sees them ("unobservable") or every such pose was tried ("exhausted"),
+        and left alone when only the people cut the robot off from those poses."""
+        w = self._shape[1]
+        cells = np.stack(np.divmod(cells_flat, w), axis=1)
+        reach = self._static_reach
+        k = math.ceil(self._views.search_range_m / self._res) + 1
+        r0, c0 = np.maximum(cells.min(axis=0) - k, 0)
+        r1, c1 = np.minimum(cells.max(axis=0) + k + 1, self._shape)
+        # candidates on a lattice of ~0.1 m (a standpoint needs no finer placement): a quarter of
+        # the cells to test at 0.05 m
+        step = max(1, round(_LATTICE_M / self._res))
+        win = reach.reshape(self._shape)[r0:r1:step, c0:c1:step]
+        wr, wc = nonzero_rc(win)
+        wr, wc = wr * step, wc * step
+        cand_flat = (wr + r0) * w + (wc + c0)
+        cand = np.stack([wr + r0, wc + c0], axis=1)
+        sees = self._views.seers(cells, cand, near_rc=src_rc)
+        seers, count = cand_flat[sees > 0], sees[sees > 0]
+        if seers.size == 0:
+            self._discard(discard, cells_flat, "unobservable")
+            return None
+        now = comp_ok[seers]
+        if not now.any():
+            return None
+        fresh = now & ~self._tried.flat[seers]
+        if not fresh.any():
+            self._discard(discard, cells_flat, "exhausted")
+            return None
+        # among the fresh standpoints that see at least half as many of the group's samples as the
+        # best one, the nearest (the group seen in few visits, not hunted a cell at a time)
+        good = fresh & (2 * count >= count[fresh].max())
+        fresh = seers[good]
+        return self._nearest_by_travel_time(src_rc, fresh, speed)
+
+    def _cut_off_goal(self, src_rc, rem_flat, comp_ok, discard, speed, dense_areas) -> _Goal | None:
+        """Everything left is cut off from the tree: first the groups some reachable pose sees (through
+        a gap narrower than the robot), then a lookout on a dense area that blocks the rest."""
+        w = self._shape[1]
+        glab, n_groups = ndimage.label(rem_flat.reshape(self._shape), structure=_EIGHT)
+        if n_groups:
+            rr, cc = nonzero_rc(glab > 0)
+            gid = glab[rr, cc]
+            flat = rr * w + cc
+            d2 = (rr - src_rc[0]) ** 2 + (cc - src_rc[1]) ** 2
+            nearest = np.full(n_groups + 1, np.inf)
+            np.minimum.at(nearest, gid, d2)
+            sizes = np.bincount(gid, minlength=n_groups + 1)
+            for g_id in np.argsort(nearest[1:], kind="stable")[: self._cfg.cut_off_groups] + 1:
+                cells_flat = flat[gid == g_id]
+                if sizes[g_id] < self._min_group_cells:
+                    self._discard(discard, cells_flat, "noise")
+                    continue
+                goal_flat = self._standpoint(cells_flat, src_rc, comp_ok, discard, rem_flat, speed)
+                if goal_flat is not None:
+                    p = int(self._labels_flat[cells_flat[0]])
+                    return self._make_goal(goal_flat, p, "group", (p,), None, self._full_box, glab == g_id)
+            rem_flat &= ~discard
+        return self._lookout(src_rc, comp_ok, speed, dense_areas)
+
+    def _lookout(self, src_rc, comp_ok, speed, dense_areas) -> _Goal | None:
+        """A reachable pose that sees a dense area not yet watched, nearest by D_r (see module doc)."""
+        w = self._shape[1]
+        reach = np.flatnonzero(comp_ok & self._cspace.ravel() & ~self._lookouts.flat)
+        if reach.size == 0:
+            return None
+        cand = np.stack(np.divmod(reach, w), axis=1)
+        for area_id, cells_rc in dense_areas:
+            if int(area_id) in self._looked:
+                continue
+            cells = np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2)
+            sees = self._views.seers(cells, cand, near_rc=src_rc) > 0
+            if not sees.any():
+                self._looked.add(int(area_id))
+                continue
+            best = self._nearest_by_travel_time(src_rc, reach[sees], speed)
+            p = int(self._labels_flat[best]) if self._labels_flat[best] >= 0 else self._root_partition(src_rc)
+            goal = self._make_goal(best, p, "lookout", (p,), None, self._full_box, None)
+            goal.area_id = int(area_id)
+            return goal
+        return None
 
     def _nearest_by_travel_time(
         self, src_rc: tuple[int, int], cand_flat: np.ndarray, speed: np.ndarray
     ) -> int:
         """Alg. 2 line 6: the candidate cell of minimum D_r (FMM from the robot over ``speed``)."""
+        cand_flat = np.unique(cand_flat)
         if cand_flat.size == 1:
             return int(cand_flat[0])
-        t = _travel_time(speed, src_rc, cand_flat, resolution_m=self._res)
+        t = travel_time_at(speed, src_rc, cand_flat, resolution_m=self._res)
         return int(cand_flat[int(np.argmin(t))])
 
     def _make_goal(self, flat, p, kind, branch, costs, box, target) -> _Goal:
@@ -582,22 +649,6 @@ class HighLevelPlanner:
         return discard.reshape(self._shape).copy() if discard.any() else None
 
 
-def source_cell(grid: Any, robot_xy: np.ndarray, passable: np.ndarray) -> tuple[int, int] | None:
-    """The robot's cell, or the nearest passable cell within 2 m when the robot's cell has F = 0."""
-    h, w = passable.shape
-    rc = grid.cells_from_points(np.asarray(robot_xy, dtype=np.float64).reshape(1, 2))[0]
-    r, c = int(np.clip(rc[0], 0, h - 1)), int(np.clip(rc[1], 0, w - 1))
-    if passable[r, c]:
-        return (r, c)
-    k = max(1, math.ceil(_SOURCE_SEARCH_M / float(grid.resolution_m)))
-    r0, r1, c0, c1 = max(0, r - k), min(h, r + k + 1), max(0, c - k), min(w, c + k + 1)
-    rr, cc = nonzero_rc(passable[r0:r1, c0:c1])
-    if rr.size == 0:
-        return None
-    i = int(np.argmin((rr + r0 - r) ** 2 + (cc + c0 - c) ** 2))
-    return (int(rr[i] + r0), int(cc[i] + c0))
-
-
 def empty_decision(reason: str, blocked_cells: int, discard_mask: np.ndarray | None) -> GoalDecision:
     """A decision without a goal ("complete" or "none_reachable")."""
     return GoalDecision(
@@ -612,85 +663,3 @@ def empty_decision(reason: str, blocked_cells: int, discard_mask: np.ndarray | N
     )
 
 
-def _occluded(cells_xy: np.ndarray, eye_xy, occ_xy: np.ndarray, occ_r: np.ndarray) -> np.ndarray:
-    """For each cell, whether the segment eye -> cell passes within an occluder's radius."""
-    if occ_xy.shape[0] == 0 or cells_xy.shape[0] == 0:
-        return np.zeros(cells_xy.shape[0], dtype=bool)
-    eye = np.asarray(eye_xy, dtype=np.float64).reshape(1, 1, 2)
-    d = cells_xy[:, None, :] - eye  # [K, 1, 2]
-    q = occ_xy[None, :, :] - eye  # [1, M, 2]
-    t = np.clip((q * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)  # [K, M]
-    closest = eye + t[..., None] * d
-    dist = np.hypot(*(closest - occ_xy[None, :, :]).transpose(2, 0, 1))
-    return (dist <= occ_r[None, :]).any(axis=1)
-
-
-def _sum_to_root(parent: np.ndarray, value: np.ndarray) -> np.ndarray:
-    """Per node, the sum of ``value`` over the node and all its tree ancestors (pointer jumping)."""
-    acc = np.asarray(value, dtype=np.float64).copy()
-    p = parent.copy()
-    while True:
-        has = p >= 0
-        if not has.any():
-            return acc
-        new_acc = acc.copy()
-        new_acc[has] += acc[p[has]]
-        new_p = p.copy()
-        new_p[has] = p[p[has]]
-        acc, p = new_acc, new_p
-
-
-def _travel_time(
-    speed: np.ndarray, src_rc: tuple[int, int], cand_flat: np.ndarray, *, resolution_m: float
-) -> np.ndarray:
-    """D_r (``skfmm.travel_time``, dx = resolution, F <= 0 masked) at ``cand_flat``; inf where not reached.
-
-    Narrow band that grows: a cell with D_r < t is at most t * max(F) metres from the robot, so the FMM
-    runs on the window of that radius with ``narrow = t`` and is exact for every cell it reaches. t
-    starts at 2x the straight-line time to the nearest candidate at the mean speed and doubles until a
-    candidate is reached (on the whole map, still banded, once the window would cover half of it;
-    without band if that band reaches none). Candidates beyond the band come back inf: only the
-    nearest one is exact, which is all `plan_goal` reads (an argmin).
-    """
-    h, w = speed.shape
-    cr, cc = np.divmod(cand_flat, w)
-    pos = speed > 0
-    f_max = float(speed.max())
-    f_mean = float(speed[pos].mean())
-    d0 = float(np.min(np.hypot(cr - src_rc[0], cc - src_rc[1]))) * resolution_m
-    t = 2.0 * (d0 + 2.0 * resolution_m) / f_mean
-    while True:
-        rad = math.ceil(t * f_max / resolution_m) + 2
-        r0, r1 = max(0, src_rc[0] - rad), min(h, src_rc[0] + rad + 1)
-        c0, c1 = max(0, src_rc[1] - rad), min(w, src_rc[1] + rad + 1)
-        full = (r1 - r0) * (c1 - c0) >= 0.5 * h * w
-        if full:
-            r0, r1, c0, c1 = 0, h, 0, w
-        sp = np.ascontiguousarray(speed[r0:r1, c0:c1])  # skfmm misreads non-contiguous views
-        phi = np.ones(sp.shape)
-        phi[src_rc[0] - r0, src_rc[1] - c0] = 0.0
-        phi = np.ma.MaskedArray(phi, sp <= 0)
-        box = (r0, r1, c0, c1)
-        # banded on the whole map too: the nearest candidate within the band has its exact D_r and
-        # every other is farther (a whole-map run cost 200 ms on `large`); none within: no band
-        out = _at_cells(skfmm.travel_time(phi, sp, dx=resolution_m, narrow=t), box, cr, cc)
-        if np.isfinite(out).any():
-            return out
-        if full:
-            return _at_cells(skfmm.travel_time(phi, sp, dx=resolution_m, narrow=0.0), box, cr, cc)
-        t *= 2.0
-
-
-def _at_cells(
-    T: np.ma.MaskedArray, box: tuple[int, int, int, int], cr: np.ndarray, cc: np.ndarray
-) -> np.ndarray:
-    """T (computed on map rows r0:r1, cols c0:c1) at the map cells (cr, cc); inf outside or masked."""
-    r0, r1, c0, c1 = box
-    out = np.full(cr.shape, np.inf)
-    inside = (cr >= r0) & (cr < r1) & (cc >= c0) & (cc < c1)
-    if inside.any():
-        vals = T[cr[inside] - r0, cc[inside] - c0]
-        data = np.ma.getdata(vals).astype(np.float64)
-        data[np.ma.getmaskarray(vals)] = np.inf
-        out[inside] = data
-    return out

@@ -107,7 +107,13 @@ class MadaStrategy:
             force=force,
             occluders_xy=view.obstacles_xy,
             occluder_radii_m=view.obstacle_radii_m,
+            dense_areas=tuple((a.area_id, a.cells_rc) for a in view.areas if a.dense),
         )
+
+    @property
+    def discarded_cells(self) -> dict[str, int]:
+        """Cells the high-level planner discarded so far, by reason (``DISCARD_REASONS``)."""
+        return dict(self._high.discarded_cells)
 
 
 def _array_key(a) -> tuple:

@@ -22,67 +22,13 @@ the laser (``laser.py``) sphere-traces on the same field.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
-from common.grid import GridMap
+from common.raycast import BlockedField
 
 SQRT2 = math.sqrt(2.0)
 _EPS = 1e-9  # touching (distance exactly 0 / exactly R) is not an overlap
-
-
-@dataclass(frozen=True, eq=False)
-class BlockedField:
-    """The static map in grid coordinates, with a distance field for fast queries.
-
-    ``edt_cells[r + 1, c + 1]`` is the distance (cells) from the centre of cell (r, c)
-    to the centre of the nearest blocked cell; 0 on blocked cells and on the
-    one-cell ring around the grid, which stands for "outside = blocked".
-    """
-
-    grid: GridMap
-    edt_cells: np.ndarray  # float64 [H + 2, W + 2]
-
-    @classmethod
-    def from_grid(cls, grid: GridMap) -> BlockedField:
-        h, w = grid.shape
-        padded = np.zeros((h + 2, w + 2), dtype=bool)
-        padded[1:-1, 1:-1] = grid.free
-        edt = distance_transform_edt(padded).astype(np.float64)
-        edt.setflags(write=False)
-        return cls(grid=grid, edt_cells=edt)
-
-    @property
-    def resolution_m(self) -> float:
-        return self.grid.resolution_m
-
-    def to_grid(self, points_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World points (N, 2) -> continuous grid coordinates (gx = col, gy = row), in cells."""
-        g = self.grid.grid_from_world(points_xy)
-        return g[:, 0], g[:, 1]
-
-    def yaw_in_grid_rad(self, yaw_rad: np.ndarray | float) -> np.ndarray:
-        return np.asarray(yaw_rad, dtype=np.float64) - self.grid.origin_yaw_rad
-
-    def flat_index(self, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
-        """Index into ``edt_cells.ravel()`` of the cell holding each grid point (outside -> ring)."""
-        h2, w2 = self.edt_cells.shape
-        c = np.clip(gx + 1.0, 0.0, w2 - 0.5).astype(np.intp)
-        r = np.clip(gy + 1.0, 0.0, h2 - 0.5).astype(np.intp)
-        return r * w2 + c
-
-    def cell_values(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        """``edt_cells`` at integer grid cells (row, col), cells outside the grid -> 0."""
-        h2, w2 = self.edt_cells.shape
-        r = np.clip(rows + 1, 0, h2 - 1)
-        c = np.clip(cols + 1, 0, w2 - 1)
-        return self.edt_cells[r, c]
-
-    def clearance_lower_bound_cells(self, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
-        """A lower bound on the distance (cells) from each grid point to the nearest blocked square."""
-        return self.edt_cells.ravel()[self.flat_index(gx, gy)] - SQRT2
 
 
 def discs_hit_blocked(field: BlockedField, centres_xy: np.ndarray, radius_m: float) -> np.ndarray:

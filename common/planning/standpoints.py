@@ -1,0 +1,174 @@
+"""Where the robot can stand to see a set of cells (Alg. 2 line 6, Sec. 7.1.4; eq. (5)).
+
+Alg. 2 sends the robot to "the closest point of non-seen points"; a robot can only stand on a
+C-space cell and can only monitor what its laser sees from there. A standpoint chosen by distance
+alone lies across a wall from a thin sliver of unseen cells (a slot beside a cabinet): the robot
+reaches it and sees nothing. Here a standpoint for a set of cells is a C-space cell that **sees**
+some of them, with the visibility model perception uses (``common.perception.visibility``: a
+360 deg sweep, range ``r_v``, walls occlude, the free range interpolated between beams).
+
+Visibility is symmetric for a sweep cast on the static map, so the cells that see a cell g are
+the cells g's own sweep sees: ``Viewsheds.seers`` casts synthetic sweeps (``common.raycast``, exact
+against the blocked squares) from a few cells of the group, spread by farthest-point sampling,
+and evaluates perception's rule only at the candidate standpoints (``cast_region``).
+
+A standpoint is searched within ``standpoint_range_m`` of the group (capped at r_v): far enough
+for a room, near enough that the robot's 720 beams land a cell apart (at 0.05 m cells that is
+5.7 m), so that a cell in line of sight is not lost between two beams.
+
+``TriedStandpoints`` is the "not tried" of Alg. 2, one rule for every strategy: a visited
+standpoint rules out every C-space cell within ``tried_radius_m`` of it (a disc), since a robot
+arriving within the goal tolerance of a standpoint sees from anywhere in that disc.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.errors import ConfigError
+from common.geometry import Pose2D
+from common.grid import GridMap
+from common.perception.visibility import cast_region
+from common.raycast import BlockedField, StaticCaster
+from common.scan import LaserScan
+
+__all__ = ["StandpointConfig", "TriedStandpoints", "Viewsheds", "farthest_point_sample"]
+
+
+@dataclass(frozen=True)
+class StandpointConfig:
+    standpoint_range_m: float = 5.0  # a standpoint is this far at most from the cells it sees (<= r_v), m
+    tried_radius_m: float = 0.5  # a visited standpoint rules out C-space cells this close to it, m
+    beams: int = 720  # beams of a synthetic sweep (the robot laser's count), count
+    samples: int = 12  # cells of a group that sweeps are cast from (farthest-point spread), count
+
+    def __post_init__(self) -> None:
+        for name in ("standpoint_range_m", "tried_radius_m"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"standpoints.{name} must be a positive number, got {v!r}")
+        for name in ("beams", "samples"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"standpoints.{name} must be an integer >= 1, got {v!r}")
+
+
+def farthest_point_sample(cells_rc: np.ndarray, k: int, *, first: int = 0) -> np.ndarray:
+    """Indices of up to ``k`` cells of ``cells_rc`` spread over the set: greedy farthest-point
+    sampling from ``cells_rc[first]`` (deterministic; ties go to the lowest index)."""
+    pts = np.asarray(cells_rc, dtype=np.float64).reshape(-1, 2)
+    n = pts.shape[0]
+    if n <= k:
+        return np.arange(n)
+    out = [int(first)]
+    d2 = ((pts - pts[first]) ** 2).sum(axis=1)
+    for _ in range(k - 1):
+        i = int(np.argmax(d2))
+        if d2[i] <= 0.0:
+            break
+        out.append(i)
+        d2 = np.minimum(d2, ((pts - pts[i]) ** 2).sum(axis=1))
+    return np.asarray(out, dtype=np.int64)
+
+
+class Viewsheds:
+    """Perception's visibility (``cast_region``) of synthetic sweeps cast on the static map."""
+
+    def __init__(self, grid: GridMap, *, visibility_range_m: float, cfg: StandpointConfig) -> None:
+        self._grid = grid
+        self._cfg = cfg
+        self._range_m = float(visibility_range_m)
+        self._search_m = min(float(cfg.standpoint_range_m), self._range_m)
+        self._caster = StaticCaster(BlockedField.from_grid(grid))
+        inc = 2.0 * math.pi / cfg.beams
+        self._angle_min = -math.pi
+        self._inc = inc
+        a = self._angle_min + inc * np.arange(cfg.beams) - grid.origin_yaw_rad
+        self._dirs_g = np.stack([np.cos(a), np.sin(a)], axis=1)
+
+    @property
+    def search_range_m(self) -> float:
+        """How far from a group its standpoints are searched, metres."""
+        return self._search_m
+
+    def region(self, cell_rc: tuple[int, int], *, range_m: float | None = None):
+        """What a 360 deg sweep from the centre of ``cell_rc`` sees (perception's rule), lazily."""
+        rng = self._range_m if range_m is None else float(range_m)
+        grid = self._grid
+        xy = grid.points_from_cells(np.array([cell_rc], dtype=np.int64))[0]
+        g = grid.grid_from_world(xy.reshape(1, 2))[0]
+        res = grid.resolution_m
+        ranges = self._caster.cast_cells(g, self._dirs_g, rng / res + 2.0) * res
+        ranges[ranges > rng + res] = np.inf
+        scan = LaserScan(
+            stamp_s=0.0,
+            angle_min_rad=self._angle_min,
+            angle_increment_rad=self._inc,
+            ranges_m=ranges.astype(np.float32),
+            range_min_m=0.0,
+            range_max_m=rng + res,
+        )
+        return cast_region(scan, Pose2D(float(xy[0]), float(xy[1]), 0.0), grid=grid, range_m=rng)
+
+    def seen_from(self, standpoint_rc: tuple[int, int], cells_rc: np.ndarray) -> np.ndarray:
+        """bool [M]: which cells the sweep from ``standpoint_rc`` sees (within r_v)."""
+        cells = np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2)
+        if cells.shape[0] == 0:
+            return np.zeros(0, dtype=bool)
+        return self.region(standpoint_rc).contains_cells(cells)
+
+    def seers(self, group_rc: np.ndarray, candidates_rc: np.ndarray, *, near_rc=None) -> np.ndarray:
+        """int [K]: how many of the group's sample cells each candidate sees (0: none), within the
+        search range -- a candidate seeing more samples sees more of the group.
+
+        Sweeps are cast from ``cfg.samples`` cells of the group spread by farthest-point sampling,
+        the first one nearest ``near_rc`` (the robot), so that a thin group is sampled end to end.
+        """
+        group = np.asarray(group_rc, dtype=np.int64).reshape(-1, 2)
+        cand = np.asarray(candidates_rc, dtype=np.int64).reshape(-1, 2)
+        out = np.zeros(cand.shape[0], dtype=np.int64)
+        if group.shape[0] == 0 or cand.shape[0] == 0:
+            return out
+        first = 0
+        if near_rc is not None:
+            first = int(np.argmin(((group - np.asarray(near_rc).reshape(1, 2)) ** 2).sum(axis=1)))
+        search_cells = self._search_m / self._grid.resolution_m
+        for i in farthest_point_sample(group, self._cfg.samples, first=first):
+            src = group[i]
+            d = cand - src
+            near = np.flatnonzero(d[:, 0] ** 2 + d[:, 1] ** 2 <= search_cells**2)
+            if near.size == 0:
+                continue
+            region = self.region((int(src[0]), int(src[1])), range_m=self._search_m)
+            out[near] += region.contains_cells(cand[near])
+        return out
+
+
+class TriedStandpoints:
+    """Alg. 2's "not tried", as discs: every C-space cell within ``radius_m`` of a visited goal."""
+
+    def __init__(self, shape: tuple[int, int], *, resolution_m: float, radius_m: float) -> None:
+        self._shape = (int(shape[0]), int(shape[1]))
+        self._k = max(0, math.floor(float(radius_m) / float(resolution_m) + 1e-9))
+        self._mask = np.zeros(self._shape[0] * self._shape[1], dtype=bool)
+
+    @property
+    def flat(self) -> np.ndarray:
+        """bool [H*W]: the tried cells (the array itself: read it, do not write it)."""
+        return self._mask
+
+    def mark(self, rc: tuple[int, int]) -> None:
+        """The cell ``rc`` and every cell within the radius of it were tried."""
+        h, w = self._shape
+        r, c, k = int(rc[0]), int(rc[1]), self._k
+        r0, r1, c0, c1 = max(0, r - k), min(h, r + k + 1), max(0, c - k), min(w, c + k + 1)
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        disc = (rr - r) ** 2 + (cc - c) ** 2 <= k * k
+        self._mask[(rr[disc] * w + cc[disc]).ravel()] = True
+        self._mask[r * w + c] = True
+
+    def reset(self) -> None:
+        self._mask[:] = False
