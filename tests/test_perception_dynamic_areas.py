@@ -237,3 +237,20 @@ def test_convex_scanline_raster_matches_contains_xy(pts, radius, yaw):
     for r, c in ref ^ got:
         centre = grid.points_from_cells(np.array([[r, c]]))[0]
         assert poly.exterior.distance(shapely.Point(centre)) < 1e-6
+
+
+def test_a_track_out_of_sight_ages_out_of_the_density_after_the_horizon():
+    """A person last seen 31 s ago (horizon 30 s) no longer makes its area dense; seen 29 s ago it
+    still does; one in sight always counts; without a clock (now_s None) nothing ages."""
+    stand = mk(0, line(3.0, 3.0, 3.1, 3.0, n=2), alive=True, visible=False)  # last seen at t = 0.1 s
+    builder = DynamicAreaBuilder(GRID, DynamicAreaConfig(o_th=0.10))
+    (fresh,) = builder.update([stand], region=SEE_NONE, now_s=29.1)
+    cfg = DynamicAreaConfig(o_th=0.10)
+    (aged,) = DynamicAreaBuilder(GRID, cfg).update([stand], region=SEE_NONE, now_s=31.1)
+    (no_clock,) = DynamicAreaBuilder(GRID, cfg).update([stand], region=SEE_NONE)
+    assert fresh.n_obstacles == 1 and fresh.dense
+    assert aged.n_obstacles == 0 and aged.n_do_cells == 0 and not aged.dense
+    assert no_clock.n_obstacles == 1
+    seen = mk(0, line(3.0, 3.0, 3.1, 3.0, n=2), alive=True, visible=True)
+    (in_sight,) = DynamicAreaBuilder(GRID, cfg).update([seen], region=SEE_NONE, now_s=500.0)
+    assert in_sight.n_obstacles == 1

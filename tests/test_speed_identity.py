@@ -2,10 +2,11 @@
 
 - Pinned missions: the summaries and a SHA-256 of the trajectory of three short in-process missions,
   computed with the code *before* the issue-4 speed-ups (commit 3f3f551) and re-pinned where a change
-  meant to move the robot (issue 16: standpoints that see their cells, eq. (5) at x_p, the noise
-  threshold in m^2). Any other change that moves the robot by one bit fails here. The trajectory is float64 (t, x, y, yaw), so the pins hold for the
-  versions in constraints.txt on this project's machine kind (x86-64 with AVX-512): another numpy
-  build or CPU may round a transcendental function differently.
+  meant to move the robot (issue 16: standpoints that see their cells, eq. (5) at x_p, the
+  noise threshold in m^2). Any other change that moves the robot by one bit fails here. The
+  trajectory is float64 (t, x, y, yaw), so the pins hold for the versions in constraints.txt on this
+  project's machine kind (x86-64 with AVX-512): another numpy build or CPU may round a
+  transcendental function differently.
 - The shortcuts taken by `common.planning.fmm_path` and `common.planning.high_level` give exactly
   what the long way gives, on random inputs. The one approximation, the coarse corridor of fresh
   fronts on big windows (`MissionConfig.fmm_corridor`, off by default), is checked for closeness
