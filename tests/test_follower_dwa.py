@@ -232,4 +232,5 @@ def test_the_small_scenario_mission_that_scraped_a_wall_no_longer_does():
                                     max_time_s=110.0))
     s = res.summary
     assert s["collision_with"] != "wall"
-    assert s["end_reason"] in ("timeout", "complete") and s["monitored_ratio"] > 0.45
+    # monitoring goes on: a third of the map in 110 s (0.42 since issue 16's goals changed the route)
+    assert s["end_reason"] in ("timeout", "complete") and s["monitored_ratio"] > 0.33

@@ -399,7 +399,10 @@ def test_madp_goal_avoids_the_dense_partition():
     v = view(TWO, (20, 20), rem, areas=[area], obstacles=[person], radii=[0.3])
     madp = MadpStrategy(TWO, robot=ROBOT, cfg=CFG)
     d = madp.goal(v, madp.velocity_map(v), force=False)
-    assert d.goal_rc is not None and labels[d.goal_rc] == 4
+    # the goal serves partition 4 (its x_p, or a nearer pose that sees what is left of it), never a
+    # cell of the dense one
+    assert d.goal_rc is not None and d.partition == 4 and labels[d.goal_rc] != P3
+    assert not (rect == np.array(d.goal_rc)).all(axis=1).any()
     assert d.blocked_cells >= int((rem & (labels == P3)).sum()) - 5
 
 

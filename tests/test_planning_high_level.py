@@ -21,8 +21,12 @@ from common.planning.high_level import (
     HighLevelPlanner,
     monitoring_cost,
 )
+from common.planning.standpoints import StandpointConfig
 
 RES = 0.1
+# standpoints searched within 5 cm only: no pose nearer than x_p can stand in for it (Alg. 2 line 2 as
+# printed); the stand-in itself is tested on its own
+XP_ONLY = StandpointConfig(standpoint_range_m=0.05)
 
 
 def make_plan(free, labels, points_rc, *, radius_cells=1.0, d_min=None, d_max=None, edges=None):
@@ -158,7 +162,7 @@ def test_cheapest_branch_and_first_partition_with_remaining():
     plan = make_plan(free, labels, pts)
     lab = plan.partitions.labels
     remaining = (lab == 2) | (lab == 3)
-    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=5.0))
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=5.0), XP_ONLY)
     dec = hl.plan_goal(robot_xy=xy_of(plan, pts[0]), remaining=remaining, speed=speed_of(plan), now_s=0.0)
     costs = dec.branch_costs
     assert np.isinf(costs[[0, 1]]).all()  # no remaining cells: not candidate branch ends
@@ -253,7 +257,7 @@ def test_alg2_xp_when_visibility_covers_partition():
     remaining = np.zeros(plan.grid.shape, bool)
     remaining[3:6, 3:6] = True
     d_max = float(plan.partitions.d_max_m[0])
-    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01))
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01), XP_ONLY)
     dec = hl.plan_goal(robot_xy=xy_of(plan, (15, 25)), remaining=remaining, speed=speed_of(plan), now_s=0.0)
     assert dec.goal_kind == "x_p" and dec.goal_rc == (10, 15)
     hl2 = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max - 0.01))
@@ -349,7 +353,7 @@ def test_eq5_at_x_p_discards_what_x_p_cannot_see():
     remaining[3:6, 3:6] = True
     remaining[10:13, 3:6] = True
     d_max = float(plan.partitions.d_max_m[0])
-    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01))
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01), XP_ONLY)
     sp = speed_of(plan)
     d1 = hl.plan_goal(robot_xy=xy_of(plan, (15, 25)), remaining=remaining, speed=sp, now_s=0.0)
     assert d1.goal_kind == "x_p" and d1.goal_rc == (10, 15)
@@ -464,3 +468,31 @@ def test_narrow_band_travel_time_matches_full_fmm(seed):
     np.testing.assert_allclose(t[ok], ref[ok], rtol=1e-9, atol=1e-9)
     if ok.any():
         assert np.argmin(t) == np.argmin(ref) or np.isclose(ref[np.argmin(t)], ref.min())
+
+
+def test_a_nearer_pose_stands_in_for_x_p():
+    """Alg. 2 line 2 for a partition mostly seen: the goal is the pose of minimum D_r that sees every
+    sample of the remaining cells x_p sees -- here the robot's own cell (nothing occludes, the cells
+    are within the 2 m search range) -- and x_p itself stays untried for later."""
+    plan = open_room(20, 40)
+    remaining = np.zeros(plan.grid.shape, bool)
+    remaining[12:15, 4:7] = True
+    d_max = float(plan.partitions.d_max_m[0])
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01),
+                          StandpointConfig(standpoint_range_m=2.0))
+    sp = speed_of(plan)
+    d1 = hl.plan_goal(robot_xy=xy_of(plan, (10, 2)), remaining=remaining, speed=sp, now_s=0.0)
+    assert d1.goal_kind == "x_p" and d1.goal_rc == (10, 2) != (10, 20)
+    far = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01),
+                           StandpointConfig(standpoint_range_m=2.0))
+    d_far = far.plan_goal(robot_xy=xy_of(plan, (10, 37)), remaining=remaining, speed=sp, now_s=0.0)
+    # from the far side: the cell of minimum D_r among x_p and the cells within 2 m of all 9 cells
+    grp = np.argwhere(remaining)
+    rr, cc = np.nonzero(plan.cspace_free)
+    sees_all = (np.hypot(rr[:, None] - grp[:, 0], cc[:, None] - grp[:, 1]) <= 20.0).all(axis=1)
+    sees_all |= (rr == 10) & (cc == 20)
+    dr = full_dr(plan, sp, (10, 37))
+    best = int(np.argmin(np.where(sees_all, dr[rr, cc], np.inf)))
+    assert d_far.goal_rc == (rr[best], cc[best]) and dr[d_far.goal_rc] <= dr[10, 20]
+    d2 = hl.plan_goal(robot_xy=d1.goal_xy, remaining=remaining, speed=sp, now_s=1.0)
+    assert d2.reason == "waiting" and not hl.tried_mask[10, 20] and hl.tried_mask[10, 2]

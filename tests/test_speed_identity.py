@@ -33,18 +33,18 @@ from common.planning.fmm_path import _exhausted, _Front, _reuse_bound, _start_cu
 PINNED = {
     "small_seed0_60s": (
         dict(map="small", obstacles=25, seed=0, max_time_s=60.0),
-        dict(monitored_ratio=0.253767, path_length_m=14.9529, steps=600, end_reason="timeout"),
-        "14dc187019cb9e8e721343dafe4b63b33cd0b6e3f1fb308bf940b050a94ece30",
+        dict(monitored_ratio=0.251489, path_length_m=15.145, steps=600, end_reason="timeout"),
+        "ca1e2419a3dad77eca6b9a6de9c798a907da52d4ca0eba1537b6546d39d30f5c",
     ),
     "small_seed1_60s": (
         dict(map="small", obstacles=25, seed=1, max_time_s=60.0),
-        dict(monitored_ratio=0.286938, path_length_m=15.1838, steps=600, end_reason="timeout"),
-        "21def133d98cef9f2b8538be0ea38c69c9c2ef8dca20f632fbc6e181ed03466a",
+        dict(monitored_ratio=0.252096, path_length_m=15.2592, steps=600, end_reason="timeout"),
+        "e9245d7abcaa8c3f84df370706d60b4705b5c24306ca901e1dd22d79d46369da",
     ),
     "large_seed1_40s": (  # the exact planner: the corridor is the one approximation (test below)
         dict(map="large", seed=1, max_time_s=40.0),
-        dict(monitored_ratio=0.196234, path_length_m=14.6268, steps=400, end_reason="timeout"),
-        "16063982c2c21c4674e24827117c0ba680921058049494e1b0845e7fa169c114",
+        dict(monitored_ratio=0.199534, path_length_m=14.0529, steps=400, end_reason="timeout"),
+        "907fc0d6c24d56a6068e27e35c7666d82e69ecbc12c8b6d86af59bffd99a440b",
     ),
 }
 

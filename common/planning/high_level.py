@@ -105,6 +105,7 @@ class _Goal:
     t_wait_s: float | None = None
     wait_cells: np.ndarray | None = None  # flat indices waited for (eq. 5)
     area_id: int = -1  # the dense area a lookout watches
+    xp_flat: int = -1  # an x_p goal's partition point (the goal may be a nearer pose standing in for it)
 
 
 def monitoring_cost(
@@ -328,7 +329,12 @@ class HighLevelPlanner:
         rc = np.stack(np.divmod(tgt, self._shape[1]), axis=1)
         seen = self._views.seen_from(g.rc, rc)
         if g.kind == "x_p":
-            self._discard(discard, tgt[~seen], "hidden_from_xp")  # eq. (5): what x_p cannot see
+            # eq. (5): what x_p cannot see is given up; at a nearer pose standing in for x_p, only
+            # what neither sees (x_p, not tried, is chosen next for the rest)
+            hidden = ~seen
+            if g.xp_flat != g.flat:
+                hidden &= ~self._views.seen_from(divmod(g.xp_flat, self._shape[1]), rc)
+            self._discard(discard, tgt[hidden], "hidden_from_xp")
         vis = tgt[seen]
         if vis.size == 0:
             return None
@@ -480,8 +486,12 @@ class HighLevelPlanner:
         xp_goal = int(self._xp_goal_flat[p])
         if cfg.visibility_range_m >= self._d_max[p] and comp_ok[xp_goal] and not self._tried.flat[xp_goal]:
             cells = np.stack(np.divmod(flat, w), axis=1)
-            if self._views.seen_from(divmod(xp_goal, w), cells).any():
-                return self._make_goal(xp_goal, p, "x_p", branch, costs, box, None)
+            seen = self._views.seen_from(divmod(xp_goal, w), cells)
+            if seen.any():
+                best = self._xp_standpoint(xp_goal, flat[seen], src_rc, comp_ok, speed)
+                goal = self._make_goal(best, p, "x_p", branch, costs, box, None)
+                goal.xp_flat = xp_goal
+                return goal
             self._tried.mark(divmod(xp_goal, w))  # x_p sees none of them: the groups' own standpoints
         order = np.argsort(sizes[1:], kind="stable") + 1  # Alg. 2 line 5: the smallest group first
         for g_id in order:
@@ -497,6 +507,35 @@ class HighLevelPlanner:
             return self._make_goal(goal_flat, p, "group", branch, costs, box, glab == g_id)
         reach_count[p] = 0  # no group of p has a standpoint the robot can reach now
         return None
+
+    def _xp_standpoint(self, xp_goal: int, seen_flat: np.ndarray, src_rc, comp_ok, speed) -> int:
+        """Alg. 2 line 2 for a partition already partly seen: x_p, or a pose nearer by D_r that sees
+        every sample of the remaining cells x_p sees (the same view of what is left, sooner)."""
+        w = self._shape[1]
+        cand_flat, cand = self._candidates(seen_flat)
+        ok = comp_ok[cand_flat] & ~self._tried.flat[cand_flat]
+        cand_flat, cand = cand_flat[ok], cand[ok]
+        if cand_flat.size == 0:
+            return xp_goal
+        cells = np.stack(np.divmod(seen_flat, w), axis=1)
+        n = min(self._views.samples, cells.shape[0])
+        full = cand_flat[self._views.seers(cells, cand, near_rc=src_rc) >= n]
+        return self._nearest_by_travel_time(src_rc, np.append(full, xp_goal), speed)
+
+    def _candidates(self, cells_flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Standpoint candidates for ``cells_flat``: statically reachable C-space cells on a lattice of
+        ~0.1 m (no finer placement is needed) within the search range of the cells' bounding box;
+        flat indices and (row, col)."""
+        w = self._shape[1]
+        cells = np.stack(np.divmod(cells_flat, w), axis=1)
+        k = math.ceil(self._views.search_range_m / self._res) + 1
+        r0, c0 = np.maximum(cells.min(axis=0) - k, 0)
+        r1, c1 = np.minimum(cells.max(axis=0) + k + 1, self._shape)
+        step = max(1, round(_LATTICE_M / self._res))
+        win = self._static_reach.reshape(self._shape)[r0:r1:step, c0:c1:step]
+        wr, wc = nonzero_rc(win)
+        rr, cc = wr * step + r0, wc * step + c0
+        return rr * w + cc, np.stack([rr, cc], axis=1)
 
     def _drop(self, flat, reason, rem_flat, discard, rem_count, reach_count, comp_ok) -> None:
         """Discard ``flat`` (already counted when ``reason`` is None) and update the counts."""
@@ -515,18 +554,7 @@ class HighLevelPlanner:
         and left alone when only the people cut the robot off from those poses."""
         w = self._shape[1]
         cells = np.stack(np.divmod(cells_flat, w), axis=1)
-        reach = self._static_reach
-        k = math.ceil(self._views.search_range_m / self._res) + 1
-        r0, c0 = np.maximum(cells.min(axis=0) - k, 0)
-        r1, c1 = np.minimum(cells.max(axis=0) + k + 1, self._shape)
-        # candidates on a lattice of ~0.1 m (a standpoint needs no finer placement): a quarter of
-        # the cells to test at 0.05 m
-        step = max(1, round(_LATTICE_M / self._res))
-        win = reach.reshape(self._shape)[r0:r1:step, c0:c1:step]
-        wr, wc = nonzero_rc(win)
-        wr, wc = wr * step, wc * step
-        cand_flat = (wr + r0) * w + (wc + c0)
-        cand = np.stack([wr + r0, wc + c0], axis=1)
+        cand_flat, cand = self._candidates(cells_flat)
         sees = self._views.seers(cells, cand, near_rc=src_rc)
         seers, count = cand_flat[sees > 0], sees[sees > 0]
         if seers.size == 0:

@@ -90,6 +90,11 @@ class Viewsheds:
         self._dirs_g = np.stack([np.cos(a), np.sin(a)], axis=1)
 
     @property
+    def samples(self) -> int:
+        """How many cells of a group `seers` casts sweeps from (at most)."""
+        return self._cfg.samples
+
+    @property
     def search_range_m(self) -> float:
         """How far from a group its standpoints are searched, metres."""
         return self._search_m
