@@ -12,7 +12,14 @@ the ``rosbags`` typestores (ROS 2 Humble or Jazzy):
   (``Pose2D`` with the yaw of the quaternion, stamp, and (v, w) from the twist when present);
 - ``nav_msgs/msg/OccupancyGrid``  -> ``GridMap`` (via ``grid_from_occupancy``: row-major data,
   row 0 at the origin = lowest y; origin pose with the yaw of its quaternion);
-- ``geometry_msgs/msg/Twist`` from (v, w); plus the encoders a test robot needs.
+- ``geometry_msgs/msg/Twist`` and ``TwistStamped`` (Jazzy's default for diff_drive_controller
+  and Nav2: header stamp and frame ``base_link``) from (v, w);
+- ``tf2_msgs/msg/TFMessage`` (``/tf``, ``/tf_static``) -> planar ``common.ros_tf.Transform2D``;
+- back to the robot, for RViz: ``nav_msgs/msg/Path`` (the planned path, each pose heading along
+  the path), ``geometry_msgs/msg/PoseStamped`` (the goal) and ``visualization_msgs/msg/MarkerArray``
+  (the dynamic areas of Sec. 7.2.1 as closed line strips, dense red, the others orange, after a
+  DELETEALL so that areas that vanished disappear);
+- the encoders and decoders a test robot needs.
 
 Every bad payload raises ``CdrError`` (a ``UserInputError``) with one sentence, never another
 exception. Pure module: no zenoh.
@@ -30,18 +37,26 @@ from common.errors import UserInputError
 from common.geometry import Pose2D, wrap_angle_rad
 from common.grid import GridMap
 from common.maps.ros_map import grid_from_occupancy
+from common.ros_tf import Transform2D
 from common.scan import LaserScan
 
 __all__ = [
     "AMCL_POSE",
     "DISTROS",
     "LASER_SCAN",
+    "MARKER_ARRAY",
     "OCCUPANCY_GRID",
     "ODOMETRY",
+    "PATH",
+    "POSE_STAMPED",
+    "TF_MESSAGE",
     "TWIST",
+    "TWIST_STAMPED",
+    "AreaMarker",
     "CdrError",
     "RobotState",
     "RosTypes",
+    "StampedPath",
     "yaw_from_quaternion",
 ]
 
@@ -50,11 +65,25 @@ ODOMETRY = "nav_msgs/msg/Odometry"
 AMCL_POSE = "geometry_msgs/msg/PoseWithCovarianceStamped"
 OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
 TWIST = "geometry_msgs/msg/Twist"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+PATH = "nav_msgs/msg/Path"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+MARKER = "visualization_msgs/msg/Marker"
+DENSE_RGBA = (0.9, 0.1, 0.1, 0.9)  # dense dynamic areas: red (as in the Rerun recordings)
+SPARSE_RGBA = (1.0, 0.6, 0.0, 0.9)  # the other dynamic areas: orange
+MAX_TRANSFORMS = 10_000  # transforms in one TFMessage
 DISTROS = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY}
 MAX_CDR_BYTES = 10**8  # a payload larger than this is refused before parsing
 MAX_SCAN_BEAMS = 100_000  # more beams than any planar lidar
 MAX_GRID_CELLS = 200_000_000
 _CENTRE = Pose2D(0.0, 0.0, 0.0)  # a laser at the robot centre
+
+
+_NUMPY = {"int8": np.int8, "uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
+          "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64, "float32": np.float32,
+          "float64": np.float64, "byte": np.uint8, "char": np.uint8, "octet": np.uint8}
 
 
 class CdrError(UserInputError):
@@ -68,6 +97,29 @@ class RobotState:
     pose: Pose2D  # position and heading in the message's frame
     stamp_s: float  # header stamp, seconds
     velocity: tuple[float, float] | None  # (v m/s, w rad/s) from the twist; None without one
+
+
+@dataclass(frozen=True)
+class StampedPath:
+    """A decoded nav_msgs/Path: frame, stamp and the poses (x, y, yaw) in order."""
+
+    frame_id: str
+    stamp_s: float
+    poses: np.ndarray  # float64 [N, 3]
+
+
+@dataclass(frozen=True)
+class AreaMarker:
+    """One decoded visualization_msgs/Marker of the dynamic-area array."""
+
+    ns: str
+    id: int
+    type: int  # Marker.LINE_STRIP (4) for an area, DELETEALL markers have action 3
+    action: int
+    frame_id: str
+    stamp_s: float
+    points_xy: np.ndarray  # float64 [N, 2]
+    rgba: tuple[float, float, float, float]
 
 
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
@@ -155,6 +207,10 @@ class RosTypes:
 
         A clockwise sweep (negative increment) is reversed into the equivalent counter-clockwise one.
         """
+        return self.decode_scan_framed(data, mount=mount)[0]
+
+    def decode_scan_framed(self, data: bytes, *, mount: Pose2D = _CENTRE) -> tuple[LaserScan, str]:
+        """``decode_scan`` and the scan's frame id (the laser frame, to look its mount up in TF)."""
         msg = self._decode(data, LASER_SCAN)
         ranges = np.array(msg.ranges, dtype=np.float32)
         n = int(ranges.shape[0])
@@ -171,7 +227,7 @@ class RosTypes:
             raise CdrError("LaserScan header stamp is not finite")
         if inc < 0.0:
             a0, inc, ranges = a0 + inc * (n - 1), -inc, np.ascontiguousarray(ranges[::-1])
-        return LaserScan(
+        scan = LaserScan(
             stamp_s=stamp,
             angle_min_rad=float(wrap_angle_rad(a0)),
             angle_increment_rad=inc,
@@ -180,6 +236,7 @@ class RosTypes:
             range_max_m=rmax,
             mount=mount,
         )
+        return scan, str(msg.header.frame_id)
 
     def encode_scan(self, scan: LaserScan, *, frame_id: str = "laser", scan_time_s: float = 0.1) -> bytes:
         n = scan.beam_count
@@ -243,6 +300,31 @@ class RosTypes:
         )
         return self._encode(msg, AMCL_POSE)
 
+    def _zero(self, typename: str):
+        """A message of ``typename`` with every field zero / empty (fields differ between distros)."""
+        from rosbags.interfaces import Nodetype
+
+        def value(kind, spec):
+            if kind == Nodetype.BASE:
+                base = spec[0]
+                if base == "string":
+                    return ""
+                if base == "bool":
+                    return False
+                return 0.0 if base.startswith("float") else 0
+            if kind == Nodetype.NAME:
+                return self._zero(spec)
+            (sub_kind, sub_spec), n = spec
+            numeric = sub_kind == Nodetype.BASE and sub_spec[0] not in ("string", "bool")
+            if kind == Nodetype.ARRAY:
+                if numeric:
+                    return np.zeros(n, dtype=_NUMPY[sub_spec[0]])
+                return [value(sub_kind, sub_spec) for _ in range(n)]
+            return np.zeros(0, dtype=_NUMPY[sub_spec[0]]) if numeric else []
+
+        _, fields = self.store.fielddefs[typename]
+        return self._t[typename](**{name: value(kind, spec) for name, (kind, spec) in fields})
+
     # -- Twist --------------------------------------------------------------------------------
     def encode_twist(self, v_mps: float, w_rps: float) -> bytes:
         """geometry_msgs/msg/Twist with linear.x = v and angular.z = w (the rest 0)."""
@@ -257,6 +339,124 @@ class RosTypes:
         if not _finite(v, w):
             raise CdrError(f"Twist values must be finite, got ({v}, {w})")
         return v, w
+
+    def encode_twist_stamped(self, v_mps: float, w_rps: float, stamp_s: float, *,
+                             frame_id: str = "base_link") -> bytes:
+        """geometry_msgs/msg/TwistStamped: the Twist of (v, w) in ``frame_id``, stamped."""
+        if not _finite(v_mps, w_rps, stamp_s):
+            raise CdrError(f"TwistStamped values must be finite, got ({v_mps}, {w_rps}) at {stamp_s}")
+        twist = self._t[TWIST](linear=self._vector3(v_mps, 0, 0), angular=self._vector3(0, 0, w_rps))
+        msg = self._t[TWIST_STAMPED](header=self._header(max(stamp_s, 0.0), frame_id), twist=twist)
+        return self._encode(msg, TWIST_STAMPED)
+
+    def decode_twist_stamped(self, data: bytes) -> tuple[float, float, float, str]:
+        """(v, w, stamp, frame_id) of a TwistStamped."""
+        msg = self._decode(data, TWIST_STAMPED)
+        v, w, stamp = float(msg.twist.linear.x), float(msg.twist.angular.z), _stamp_s(msg.header)
+        if not _finite(v, w, stamp):
+            raise CdrError(f"TwistStamped values must be finite, got ({v}, {w}) at {stamp}")
+        return v, w, stamp, str(msg.header.frame_id)
+
+    # -- TF -----------------------------------------------------------------------------------
+    def decode_tf(self, data: bytes) -> list[Transform2D]:
+        """The transforms of a tf2_msgs/TFMessage, planar (x, y, yaw); bad ones raise CdrError."""
+        msg = self._decode(data, TF_MESSAGE)
+        if len(msg.transforms) > MAX_TRANSFORMS:
+            raise CdrError(f"TFMessage has {len(msg.transforms)} transforms, more than {MAX_TRANSFORMS}")
+        out = []
+        for tf in msg.transforms:
+            tr, q = tf.transform.translation, tf.transform.rotation
+            if not _finite(tr.x, tr.y):
+                raise CdrError(f"transform {tf.header.frame_id} -> {tf.child_frame_id} is not finite")
+            try:
+                yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
+            except CdrError as exc:
+                raise CdrError(f"transform {tf.header.frame_id} -> {tf.child_frame_id}: {exc}") from None
+            stamp = _stamp_s(tf.header)
+            if not math.isfinite(stamp):
+                raise CdrError("TFMessage stamp is not finite")
+            out.append(Transform2D(str(tf.header.frame_id), str(tf.child_frame_id),
+                                   Pose2D(float(tr.x), float(tr.y), yaw), stamp))
+        return out
+
+    def encode_tf(self, transforms: list[Transform2D]) -> bytes:
+        t = self._t
+        items = []
+        for tf in transforms:
+            pose = self._pose_msg(tf.pose)
+            items.append(t["geometry_msgs/msg/TransformStamped"](
+                header=self._header(tf.stamp_s, tf.parent),
+                child_frame_id=tf.child,
+                transform=t["geometry_msgs/msg/Transform"](
+                    translation=self._vector3(tf.pose.x_m, tf.pose.y_m, 0.0), rotation=pose.orientation,
+                ),
+            ))
+        return self._encode(t[TF_MESSAGE](transforms=items), TF_MESSAGE)
+
+    # -- Path, goal and dynamic areas (mada -> RViz) ------------------------------------------
+    def encode_path(self, points_xy: np.ndarray, stamp_s: float, *, frame_id: str = "map") -> bytes:
+        """nav_msgs/Path of the waypoints; each pose heads towards the next one (the last keeps
+        the heading of the segment before it)."""
+        pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+        d = np.diff(pts, axis=0)
+        yaw = np.arctan2(d[:, 1], d[:, 0]) if len(d) else np.zeros(0)
+        yaw = np.append(yaw, yaw[-1] if len(yaw) else 0.0)[: len(pts)]
+        header = self._header(max(stamp_s, 0.0), frame_id)
+        poses = [
+            self._t[POSE_STAMPED](header=header, pose=self._pose_msg(Pose2D(float(x), float(y), float(a))))
+            for (x, y), a in zip(pts, yaw, strict=True)
+        ]
+        return self._encode(self._t[PATH](header=header, poses=poses), PATH)
+
+    def decode_path(self, data: bytes) -> StampedPath:
+        msg = self._decode(data, PATH)
+        poses = np.array([[p.pose.position.x, p.pose.position.y,
+                           yaw_from_quaternion(p.pose.orientation.x, p.pose.orientation.y,
+                                               p.pose.orientation.z, p.pose.orientation.w)]
+                          for p in msg.poses], dtype=np.float64).reshape(-1, 3)
+        return StampedPath(str(msg.header.frame_id), _stamp_s(msg.header), poses)
+
+    def encode_pose_stamped(self, pose: Pose2D, stamp_s: float, *, frame_id: str = "map") -> bytes:
+        header = self._header(max(stamp_s, 0.0), frame_id)
+        msg = self._t[POSE_STAMPED](header=header, pose=self._pose_msg(pose))
+        return self._encode(msg, POSE_STAMPED)
+
+    def decode_pose_stamped(self, data: bytes) -> tuple[Pose2D, float, str]:
+        msg = self._decode(data, POSE_STAMPED)
+        return self._pose2d(msg.pose, "PoseStamped pose"), _stamp_s(msg.header), str(msg.header.frame_id)
+
+    def encode_area_markers(self, polygons: list[np.ndarray], dense: np.ndarray, stamp_s: float, *,
+                            frame_id: str = "map", ns: str = "mada_dynamic_areas",
+                            line_width_m: float = 0.05) -> bytes:
+        """visualization_msgs/MarkerArray: DELETEALL, then one closed LINE_STRIP per area."""
+        t = self._t
+        header = self._header(max(stamp_s, 0.0), frame_id)
+        clear = self._zero(MARKER)
+        clear.header, clear.ns, clear.action = header, ns, 3  # DELETEALL
+        markers = [clear]
+        for i, (ring, is_dense) in enumerate(zip(polygons, np.asarray(dense, dtype=bool), strict=True)):
+            ring = np.asarray(ring, dtype=np.float64).reshape(-1, 2)
+            if len(ring) and not np.array_equal(ring[0], ring[-1]):
+                ring = np.vstack([ring, ring[:1]])
+            mk = self._zero(MARKER)
+            mk.header, mk.ns, mk.id, mk.type, mk.action = header, ns, i, 4, 0  # LINE_STRIP, ADD
+            mk.pose = self._pose_msg(Pose2D(0.0, 0.0, 0.0))
+            mk.scale = self._vector3(line_width_m, 0.0, 0.0)
+            r, g, b, a = DENSE_RGBA if is_dense else SPARSE_RGBA
+            mk.color = t["std_msgs/msg/ColorRGBA"](r=r, g=g, b=b, a=a)
+            mk.points = [t["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0) for x, y in ring]
+            markers.append(mk)
+        return self._encode(t[MARKER_ARRAY](markers=markers), MARKER_ARRAY)
+
+    def decode_marker_array(self, data: bytes) -> list[AreaMarker]:
+        msg = self._decode(data, MARKER_ARRAY)
+        out = []
+        for mk in msg.markers:
+            pts = np.array([[p.x, p.y] for p in mk.points], dtype=np.float64).reshape(-1, 2)
+            rgba = (float(mk.color.r), float(mk.color.g), float(mk.color.b), float(mk.color.a))
+            out.append(AreaMarker(str(mk.ns), int(mk.id), int(mk.type), int(mk.action),
+                                  str(mk.header.frame_id), _stamp_s(mk.header), pts, rgba))
+        return out
 
     # -- OccupancyGrid ------------------------------------------------------------------------
     def decode_occupancy_grid(self, data: bytes, *, name: str = "map",

@@ -276,3 +276,60 @@ def test_laser_mount_validates():
     for bad in ((float("nan"), 0, 0), (0, 0, float("inf")), (6.0, 0, 0), ("0", 0, 0)):
         with pytest.raises(ConfigError):
             LaserMount(*bad)
+
+
+# -- TwistStamped, TF, and the RViz messages, on both type stores --------------------------------
+@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+def test_twist_stamped_round_trip_and_a_plain_twist_is_not_one(distro):
+    rt = RosTypes(distro)
+    data = rt.encode_twist_stamped(0.25, -0.5, 1234.5, frame_id="base_link")
+    assert rt.decode_twist_stamped(data) == (0.25, -0.5, 1234.5, "base_link")
+    with pytest.raises(CdrError):
+        rt.decode_twist_stamped(rt.encode_twist(0.25, -0.5))
+    with pytest.raises(CdrError):
+        rt.encode_twist_stamped(float("nan"), 0.0, 1.0)
+
+
+@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+def test_tf_round_trip_and_the_tree_composes_map_odom_base(distro):
+    from common.ros_tf import TfTree, Transform2D
+
+    rt = RosTypes(distro)
+    map_odom = Transform2D("map", "odom", Pose2D(1.0, 2.0, math.pi / 2), 10.0)
+    odom_base = [Transform2D("odom", "base_link", Pose2D(0.1 * k, 0.0, 0.0), 10.0 + 0.1 * k)
+                 for k in range(5)]
+    decoded = rt.decode_tf(rt.encode_tf([map_odom, *odom_base]))
+    assert [(t.parent, t.child) for t in decoded][:2] == [("map", "odom"), ("odom", "base_link")]
+    assert decoded[0].pose.yaw_rad == pytest.approx(math.pi / 2)
+    tree = TfTree()
+    for tf in decoded:
+        tree.add(tf)
+    tree.add(Transform2D("/base_link", "laser", Pose2D(0.1, 0.05, 0.0), 0.0), static=True)
+    p = tree.lookup("map", "base_link")  # the newest: 0.4 m along odom x = map y
+    assert (p.x_m, p.y_m, p.yaw_rad) == pytest.approx((1.0, 2.4, math.pi / 2))
+    p = tree.lookup("map", "base_link", 10.12)  # the odom sample nearest 10.12 s: 10.1
+    assert (p.x_m, p.y_m) == pytest.approx((1.0, 2.1))
+    laser = tree.lookup("map", "laser")
+    assert (laser.x_m, laser.y_m) == pytest.approx((1.0 - 0.05, 2.4 + 0.1))
+    assert tree.is_static_chain("base_link", "laser") and not tree.is_static_chain("map", "laser")
+    assert tree.lookup("base_link", "laser") == Pose2D(0.1, 0.05, 0.0)
+    assert tree.lookup("map", "camera") is None
+    assert tree.newest_stamp("odom", "base_link") == pytest.approx(10.4)
+
+
+@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+def test_path_goal_and_area_markers_round_trip(distro):
+    rt = RosTypes(distro)
+    path = rt.decode_path(rt.encode_path(np.array([[0.0, 0.0], [1.0, 1.0]]), 5.0, frame_id="map"))
+    assert path.frame_id == "map" and path.stamp_s == 5.0
+    np.testing.assert_allclose(path.poses, [[0, 0, math.pi / 4], [1, 1, math.pi / 4]])
+    assert rt.decode_path(rt.encode_path(np.zeros((0, 2)), 1.0)).poses.shape == (0, 3)  # an empty path
+    pose, stamp, frame = rt.decode_pose_stamped(rt.encode_pose_stamped(Pose2D(3.0, 4.0, 0.5), 2.0))
+    assert (pose.x_m, pose.y_m, stamp, frame) == (3.0, 4.0, 2.0, "map")
+    ring = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0]])
+    markers = rt.decode_marker_array(rt.encode_area_markers([ring, ring + 5], [False, True], 7.0))
+    assert [(mk.action, mk.type) for mk in markers] == [(3, 0), (0, 4), (0, 4)]
+    assert [mk.id for mk in markers[1:]] == [0, 1] and {mk.ns for mk in markers} == {"mada_dynamic_areas"}
+    np.testing.assert_allclose(markers[2].points_xy, np.vstack([ring + 5, ring[:1] + 5]))
+    assert markers[1].rgba != markers[2].rgba
+    assert len(rt.decode_marker_array(rt.encode_area_markers([], [], 7.0))) == 1  # only DELETEALL
