@@ -18,6 +18,14 @@ import numpy as np
 
 from common.errors import MapError
 
+# Bounds of a map the stack accepts from a file or the network (issue 18). The `large` map at
+# 0.025 m is 3.1 M cells (156 ms planning cycles at p95); a map of MAX_MAP_CELLS takes ~0.7 GB to
+# load and is already far beyond what the planner plans on in real time.
+MAX_MAP_CELLS = 16_000_000
+MIN_RESOLUTION_M = 1e-3  # cell side, metres
+MAX_RESOLUTION_M = 10.0
+MAX_EXTENT_M = 1e5  # |origin| and the map's side, metres (100 km: a building, not a continent)
+
 
 @dataclass(frozen=True, eq=False)
 class GridMap:

@@ -26,6 +26,7 @@ import msgpack
 import numpy as np
 
 from common.errors import UserInputError
+from common.grid import MAX_MAP_CELLS, MAX_RESOLUTION_M, MIN_RESOLUTION_M
 
 SCHEMA_VERSION = 3  # 2: Scan carries the robot pose; ObstaclePoints; MissionStatus planning time; 3: discards
 
@@ -33,7 +34,15 @@ MAX_MESSAGE_BYTES = 10**8  # a payload larger than this is refused before parsin
 MAX_ARRAY_ELEMENTS = 10**7  # per array, and summed over a list of arrays
 MAX_LIST_ITEMS = 10**5  # items in a list of arrays (polygons, cell sets)
 MAX_STR_CHARS = 10**7  # characters in one string field
-MAX_GRID_CELLS = 10**8  # H * W of a packed bit grid
+MAX_GRID_CELLS = MAX_MAP_CELLS  # H * W of a packed bit grid
+# Counts per message type (issue 18): far above what a mission produces, low enough that one message
+# cannot keep a stage busy for long (a 10 M-range scan took perception 11 s and +820 MB).
+MAX_SCAN_BEAMS = 16_384  # Scan.ranges_m (the simulator sends 720, 2-D lidars up to a few thousand)
+MAX_POINTS = 16_384  # Obstacles.points_xy, ObstaclePoints.points_xy (returns of one scan)
+MAX_TRACKS = 4_096  # Obstacles tracks
+MAX_AREAS = 4_096  # DynamicAreas areas
+MAX_RING_POINTS = 200_000  # DynamicAreas polygon vertices, summed over the areas
+MAX_PATH_POINTS = 200_000  # Path waypoints
 # Why the planner gave up on target cells (MissionStatus.discarded_cells counts them in this order):
 # groups below the noise size; cells of a partition its x_p cannot see (eq. 5); cells in view of the
 # goal that no person hid and still were not seen; cells hidden by people past t_wait (eq. 5); cells
@@ -341,6 +350,11 @@ def _same_length(msg: Message, names: tuple[str, ...]) -> int:
     return next(iter(lengths.values()))
 
 
+def _at_most(msg: Message, name: str, count: int, limit: int) -> None:
+    if count > limit:
+        raise _fail(f"{type(msg).__name__}.{name} holds {count} items, more than the limit {limit}")
+
+
 def _packed_len(shape: tuple[int, int]) -> int:
     return (shape[0] * shape[1] + 7) // 8
 
@@ -405,6 +419,7 @@ class Scan(Message):
 
     def _check(self) -> None:
         super()._check()
+        _at_most(self, "ranges_m", len(self.ranges_m), MAX_SCAN_BEAMS)
         if not 0.0 <= self.range_min_m < self.range_max_m:
             raise _fail(
                 f"Scan range limits must satisfy 0 <= min < max, got {self.range_min_m}, {self.range_max_m}"
@@ -427,7 +442,9 @@ class Obstacles(Message):
 
     def _check(self) -> None:
         super()._check()
-        _same_length(self, ("track_ids", "positions_xy", "velocities_xy", "radii_m", "visible", "alive"))
+        n = _same_length(self, ("track_ids", "positions_xy", "velocities_xy", "radii_m", "visible", "alive"))
+        _at_most(self, "track_ids", n, MAX_TRACKS)
+        _at_most(self, "points_xy", len(self.points_xy), MAX_POINTS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -439,6 +456,10 @@ class ObstaclePoints(Message):
     stamp_s: float  # time of the scan they come from, seconds
     step: int  # simulator step
     points_xy: F64_XY  # float64 [M, 2] scan returns on free cells, metres
+
+    def _check(self) -> None:
+        super()._check()
+        _at_most(self, "points_xy", len(self.points_xy), MAX_POINTS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -457,7 +478,10 @@ class DynamicAreas(Message):
 
     def _check(self) -> None:
         super()._check()
-        _same_length(self, ("area_ids", "dense", "density", "n_obstacles", "area_cells", "polygons", "cells"))
+        names = ("area_ids", "dense", "density", "n_obstacles", "area_cells", "polygons", "cells")
+        n = _same_length(self, names)
+        _at_most(self, "area_ids", n, MAX_AREAS)
+        _at_most(self, "polygons", sum(len(p) for p in self.polygons), MAX_RING_POINTS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -539,6 +563,7 @@ class Path(Message):
 
     def _check(self) -> None:
         super()._check()
+        _at_most(self, "points_xy", len(self.points_xy), MAX_PATH_POINTS)
         if self.planning_ms < 0:
             raise _fail(f"Path.planning_ms must be non-negative, got {self.planning_ms}")
 
@@ -594,8 +619,9 @@ class MapMsg(Message):
 
     def _check(self) -> None:
         super()._check()
-        if self.resolution_m <= 0:
-            raise _fail(f"MapMsg.resolution_m must be positive, got {self.resolution_m}")
+        if not MIN_RESOLUTION_M <= self.resolution_m <= MAX_RESOLUTION_M:
+            raise _fail(f"MapMsg.resolution_m must lie in [{MIN_RESOLUTION_M}, {MAX_RESOLUTION_M}] m, "
+                        f"got {self.resolution_m}")
         _check_bits(self, ("free_bits", "occupied_bits"))
         if np.any(self.free_bits & self.occupied_bits):
             raise _fail("MapMsg: a cell cannot be both free and occupied")

@@ -151,7 +151,7 @@ def unpack_messages(raw: Mapping[str, bytes], types: Mapping[str, type]) -> dict
 
 def resume_joiner(joiner: Any, last_step: int) -> None:
     """Make a lockstep ``StepJoiner`` continue after ``last_step`` (older steps are duplicates)."""
-    joiner._last_done = int(last_step)  # lockstep.StepJoiner has no public setter for it
+    joiner.resume_after(int(last_step))
 
 
 class StateStore:

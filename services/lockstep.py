@@ -5,6 +5,13 @@ holds the step-k message of each of its inputs, in order, never skipping a step 
 inputs of. A step it has already processed that arrives again (the simulator resends a step
 whose answer did not come back in time) is reported as a duplicate so the service can resend
 its cached answer: the exchange is idempotent.
+
+The simulator publishes step k + 1 only once step k is answered, so after step k a service only
+ever legitimately receives k + 1 or a repeat: any other step (``common.message_rules.StepWindow``:
+ahead of k + 1, far behind, or beyond the mission's last step) is refused, counted and logged
+through ``on_reject``, and the first message of a step wins over later ones of the same step.
+One stray message therefore never moves the joiner (issue 18: one scan with step 2**62 used to
+mark that step done, and every real step after it counted as a repeat).
 """
 
 from __future__ import annotations
@@ -12,10 +19,14 @@ from __future__ import annotations
 import functools
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from common.message_rules import StepWindow
 from services.runtime import Latest, Queue
+
+_NO_LIMIT = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -41,17 +52,21 @@ class StepJoiner:
         keep_steps: int = 64,
         required: tuple[str, ...] | None = None,
         early: tuple[str, ...] = (),
+        max_step: int | None = None,
+        on_reject: Callable[[str, str], None] | None = None,
     ) -> None:
         """``required``: the inputs that make a step complete (default: all); the others are joined
         when present. ``early``: inputs that, once all in for a step not yet complete, are handed out
-        once ahead (``Joined.early``), so the stage can prepare while the rest of the step arrives."""
+        once ahead (``Joined.early``), so the stage can prepare while the rest of the step arrives.
+        ``max_step``: the mission's last step; ``on_reject(key, reason)`` gets every refused message."""
         self._queues = queues
         self._required = tuple(queues) if required is None else tuple(required)
         self._early = tuple(early)
         if not self._required or not set(self._required) | set(self._early) <= set(queues):
             raise ValueError("required and early name queues of the joiner (required not empty)")
         self._buf: dict[str, dict[int, Any]] = {name: {} for name in queues}
-        self._last_done = -1
+        self._window = StepWindow(_NO_LIMIT if max_step is None else int(max_step), keep=keep_steps)
+        self._on_reject = on_reject
         self._last_early = -1  # newest step handed out early
         self._keep = keep_steps
         self._cond = threading.Condition()
@@ -61,7 +76,23 @@ class StepJoiner:
 
     @property
     def last_step(self) -> int:
-        return self._last_done
+        return self._window.last
+
+    @property
+    def _last_done(self) -> int:
+        return self._window.last
+
+    def retract(self, step: int) -> None:
+        """The service refused step ``step`` just handed out (a message broke a mission rule before it
+        changed any state): take it again when it is resent, as if it had never arrived."""
+        with self._cond:
+            if self._window.last == int(step):
+                self._window.last = int(step) - 1
+
+    def resume_after(self, step: int) -> None:
+        """Continue after ``step`` (a service restored from its stored state)."""
+        with self._cond:
+            self._window.last = int(step)
 
     def _offered(self, name: str, msg: Any) -> None:  # a delivering thread, after the queue took msg
         step = int(msg.step)
@@ -77,8 +108,15 @@ class StepJoiner:
 
     def _drain(self) -> None:
         for name, q in self._queues.items():
+            buf = self._buf[name]
             for msg in q.drain():
-                self._buf[name][int(msg.step)] = msg
+                step = int(msg.step)
+                why = self._window.why_not(step)
+                if why is not None:
+                    if self._on_reject is not None:
+                        self._on_reject(q.key, why)
+                    continue
+                buf.setdefault(step, msg)  # the first message of a step wins
 
     def next(self, timeout_s: float, *, stop=None) -> Joined | None:
         """The next complete step, or None after ``timeout_s`` (or once ``stop`` is set)."""
@@ -107,10 +145,14 @@ class StepJoiner:
         msgs = {name: b.pop(k) for name, b in self._buf.items() if k in b}
         duplicate = k <= self._last_done
         if not duplicate:
-            self._last_done = k
-            for b in self._buf.values():  # inputs of older steps can never complete now
+            self._window.last = k
+            for name, b in self._buf.items():  # inputs of older steps can never complete now
                 for old in [s for s in b if s < k - self._keep]:
                     del b[old]
+                for ahead in [s for s in b if s > k + 1]:  # held before the first step: out of the window
+                    del b[ahead]
+                    if self._on_reject is not None:
+                        self._on_reject(self._queues[name].key, self._window.why_not(ahead) or "")
         return Joined(k, msgs, duplicate)
 
 
@@ -119,6 +161,9 @@ class NewestInputs:
 
     Older messages are overwritten, never queued, so a slow stage never builds a backlog.
     """
+
+    def retract(self, step: int) -> None:
+        """Nothing to undo in real time: the next newest message comes anyway."""
 
     def __init__(self, latest: dict[str, Latest], *, trigger: str) -> None:
         self._latest = latest

@@ -473,6 +473,10 @@ class Node:
         return entity
 
     # -- publish / subscribe ---------------------------------------------------
+    def reject(self, key: str, error: str) -> None:
+        """Count and log a refused message (a malformed payload, or one that breaks a mission rule)."""
+        self._reject(key, error)
+
     def publisher(self, key: str, *, msg_type: type[M] | None = None, history: int = 0,
                   block: bool = False) -> Publisher[M]:
         """A publisher on ``key``.
@@ -529,23 +533,41 @@ class Node:
             sub = self.session.declare_subscriber(key, on_sample)
         self._track(sub)
 
-    def latest(self, key: str, msg_type: type[M], *, history: bool = False) -> Latest[M]:
-        """Subscribe keeping only the newest message; ``history`` fetches a late joiner's cache."""
+    def _checked(self, key: str, sink: Callable[[M], None], check: Callable[[M], None] | None):
+        """``sink`` behind ``check(msg)``: a ``MessageError`` from it refuses the message (counted)."""
+        if check is None:
+            return sink
+
+        def deliver(msg: M) -> None:
+            try:
+                check(msg)
+            except MessageError as exc:
+                self._reject(key, str(exc))
+                return
+            sink(msg)
+
+        return deliver
+
+    def latest(self, key: str, msg_type: type[M], *, history: bool = False,
+               check: Callable[[M], None] | None = None) -> Latest[M]:
+        """Subscribe keeping only the newest message; ``history`` fetches a late joiner's cache.
+
+        ``check(msg)`` (common.message_rules) may refuse a decoded message by raising MessageError."""
         rx: Latest[M] = Latest(key, msg_type)
         self._receivers.append(rx)
-        self._subscribe(key, msg_type, rx._offer, history)
+        self._subscribe(key, msg_type, self._checked(key, rx._offer, check), history)
         return rx
 
     def queue(self, key: str, msg_type: type[M], maxlen: int, *, full_wait_s: float = 1.0,
-              history: bool = False) -> Queue[M]:
-        """Subscribe keeping every message in order (at most ``maxlen`` waiting)."""
+              history: bool = False, check: Callable[[M], None] | None = None) -> Queue[M]:
+        """Subscribe keeping every message in order (at most ``maxlen`` waiting); ``check`` as in latest."""
         if not (isinstance(maxlen, int) and maxlen >= 1):
             raise ConfigError(f"queue maxlen must be a positive integer, got {maxlen!r}")
         if not (math.isfinite(full_wait_s) and full_wait_s >= 0):
             raise ConfigError(f"queue full_wait_s must be a non-negative number, got {full_wait_s!r}")
         rx: Queue[M] = Queue(key, msg_type, maxlen, full_wait_s, self.log)
         self._receivers.append(rx)
-        self._subscribe(key, msg_type, rx._offer, history)
+        self._subscribe(key, msg_type, self._checked(key, rx._offer, check), history)
         return rx
 
     # -- query / reply ---------------------------------------------------------

@@ -90,6 +90,13 @@ def add_state_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--snapshot-s",
+    p.add_argument(
+        "--state-key",
+        type=Path,
+        default=None,
+        help="file of the key that signs the snapshots, outside the state folder (env MADA_STATE_KEY_FILE; "
+        "default ~/.config/mada/state.key, created on first use)",
+    )
         type=_non_negative_float,
         default=2.0,
         help="with --state-dir: snapshot the state once the steps since the last snapshot took this "
@@ -205,6 +212,27 @@ def serve_observed(node: Node, observed, lock, last: dict) -> None:
 
 def open_service_recording(
     args: argparse.Namespace, mission_id: str, service: str, *, resumed_at: int | None = None
+def last_step(setup: MissionSetup) -> int:
+    """The mission's last step: lockstep joiners refuse any step above it (common.message_rules)."""
+    from common.message_rules import max_step
+
+    return max_step(setup.cfg.max_time_s, setup.cfg.dt_s)
+
+
+def stamp_guard(args: argparse.Namespace):
+    """Stamps monotonic per source; in real time also not ahead of the wall clock (FUTURE_S)."""
+    from common.message_rules import FUTURE_S, StampGuard
+
+    return StampGuard(future_s=FUTURE_S if args.realtime else None)
+
+
+def refuse_step(node: Node, inputs, key: str, k: int, why: str) -> None:
+    """Count and log a step whose inputs break a rule; a lockstep joiner takes the step again when
+    the simulator resends it (the refused message changed nothing)."""
+    node.reject(key, f"step {k}: {why}")
+    inputs.retract(k)
+
+
 ):
     """The service's Rerun recording (file or viewer), or None with --no-rrd.
 

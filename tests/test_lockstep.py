@@ -6,6 +6,10 @@ import threading
 import time
 from dataclasses import dataclass
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.message_rules import StepWindow
 from services.lockstep import StepJoiner
 from services.runtime import Queue
 
@@ -39,11 +43,14 @@ def test_a_step_is_returned_once_all_its_inputs_arrived_from_other_threads():
 def test_inputs_arriving_out_of_order_and_a_resent_step():
     qs = queues()
     joiner = StepJoiner(qs)
-    for s in (2, 0, 1):
+    for s in (1, 0):
         qs["b"]._offer(Msg(s, "b"))
-    for s in (1, 0, 2):
+    for s in (1, 0):
         qs["a"]._offer(Msg(s, "a"))
-    assert [joiner.next(1.0).step for _ in range(3)] == [0, 1, 2]
+    assert [joiner.next(1.0).step for _ in range(2)] == [0, 1]
+    qs["b"]._offer(Msg(2, "b"))
+    qs["a"]._offer(Msg(2, "a"))
+    assert joiner.next(1.0).step == 2
     qs["a"]._offer(Msg(1, "a"))
     qs["b"]._offer(Msg(1, "b"))  # step 1 resent: reported as a duplicate
     again = joiner.next(1.0)
@@ -106,3 +113,90 @@ def test_required_and_early_must_name_queues():
         StepJoiner(three_queues(), early=("z",))
     with pytest.raises(ValueError):
         StepJoiner(three_queues(), required=())
+
+
+# -- the step window (issue 18): one stray step never moves the joiner ----------------------------
+def _rejecting(**kw):
+    qs = queues()
+    refused: list[tuple[str, str]] = []
+    return qs, StepJoiner(qs, on_reject=lambda key, why: refused.append((key, why)), **kw), refused
+
+
+def _offer_step(qs, step, tag="x"):
+    for n in qs:
+        qs[n]._offer(Msg(step, tag))
+
+
+def test_a_step_far_ahead_is_refused_and_the_real_steps_go_on():
+    qs, joiner, refused = _rejecting(max_step=1000)
+    _offer_step(qs, 0)
+    assert joiner.next(1.0).step == 0
+    _offer_step(qs, 2**62, "attack")  # beyond the mission
+    _offer_step(qs, 5, "attack")  # within the mission, but not the next step
+    _offer_step(qs, 1)
+    got = joiner.next(1.0)
+    assert (got.step, got.duplicate, got.msgs["a"].tag) == (1, False, "x")
+    assert joiner.next(0.05) is None  # the refused steps are gone, not waiting
+    assert len(refused) == 4 and all(key.startswith("k/") for key, _ in refused)
+    assert any("beyond the mission" in why for _, why in refused)
+    assert any("ahead of the next step 1" in why for _, why in refused)
+
+
+def test_a_step_ahead_held_before_the_first_step_is_dropped_once_the_mission_starts():
+    qs, joiner, refused = _rejecting(max_step=1000)
+    _offer_step(qs, 7, "attack")  # before the first real step: the window is still open
+    _offer_step(qs, 0)
+    assert joiner.next(1.0).step == 0
+    _offer_step(qs, 1)
+    assert joiner.next(1.0).step == 1  # not 7
+    assert refused and "ahead of the next step" in refused[0][1]
+
+
+def test_the_first_message_of_a_step_wins_and_a_retracted_step_is_taken_again():
+    qs, joiner, _ = _rejecting()
+    qs["a"]._offer(Msg(0, "first"))
+    qs["a"]._offer(Msg(0, "second"))
+    qs["b"]._offer(Msg(0, "b"))
+    got = joiner.next(1.0)
+    assert got.msgs["a"].tag == "first"
+    joiner.retract(0)  # the service refused it: the resent step is new again
+    _offer_step(qs, 0, "resent")
+    again = joiner.next(1.0)
+    assert (again.step, again.duplicate, again.msgs["a"].tag) == (0, False, "resent")
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    steps=st.lists(st.integers(min_value=0, max_value=2**63 - 1), min_size=0, max_size=12),
+    n_real=st.integers(min_value=1, max_value=6),
+)
+def test_stray_steps_never_change_the_steps_processed(steps, n_real):
+    """Property: whatever steps a stray sender interleaves, the joiner hands out the real steps
+    0..n-1 in order, each once, with the real messages (the first of each step). A stray of the
+    very next step that comes before the real one is the one message it cannot tell apart: only
+    the router's access control stops that one (docs/reliability.md)."""
+    qs, joiner, _ = _rejecting(max_step=100)
+    out = []
+    for k in range(n_real):
+        _offer_step(qs, k, "real")
+        for s in steps:  # after the real step of k: stray messages of any step but the next
+            if s != k + 1:
+                _offer_step(qs, s, "stray")
+        got = joiner.next(1.0)
+        while got is not None and got.duplicate:
+            got = joiner.next(0.0)
+        assert got is not None
+        out.append((got.step, got.msgs["a"].tag, got.msgs["b"].tag))
+    assert out == [(k, "real", "real") for k in range(n_real)]
+
+
+@given(last=st.integers(min_value=-1, max_value=10**6), step=st.integers(min_value=0, max_value=2**63 - 1))
+def test_the_window_accepts_only_the_next_step_or_a_recent_repeat(last, step):
+    w = StepWindow(max_step=10**6, keep=64, last=last)
+    ok = w.why_not(step) is None
+    if step > 10**6:
+        assert not ok
+    elif last < 0:
+        assert ok
+    else:
+        assert ok == (last - 64 <= step <= last + 1)

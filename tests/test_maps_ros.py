@@ -189,8 +189,11 @@ def _yaml_text(**over: str) -> str:
 
 BAD_YAML = [
     (_yaml_text(image="DROP"), "image"),
-    (_yaml_text(resolution="-0.05"), "positive"),
-    (_yaml_text(resolution="0"), "positive"),
+    (_yaml_text(resolution="-0.05"), "must lie in"),
+    (_yaml_text(resolution="0"), "must lie in"),
+    (_yaml_text(resolution="1e300"), "must lie in"),  # issue 18 row 9: an OverflowError traceback
+    (_yaml_text(resolution="1e-9"), "must lie in"),
+    (_yaml_text(origin="[1e300, 0, 0]"), "within"),
     (_yaml_text(resolution=".nan"), "finite"),
     (_yaml_text(origin="[0, .nan, 0]"), "finite"),
     (_yaml_text(origin="[0, 0]"), "origin"),
@@ -391,3 +394,19 @@ def test_yaml_crlf_document_marker_and_bool_negate(tmp_path):
     g = load_ros_map(tmp_path / "m.yaml")
     assert g.origin_xy_m == (1.0, 2.0) and g.occupied[1, 0] and g.free.sum() == 3
     assert read_map_yaml(tmp_path / "m.yaml")["extra_key"] == "kept"
+
+
+def test_a_huge_png_is_refused_from_its_header_before_decoding(tmp_path):
+    """Issue 18 row 10: an 8000 x 8000 PNG of 79 KB took 2.8 GB to load, then MemoryError."""
+    import tracemalloc
+
+    Image.new("L", (8000, 8000), 254).save(tmp_path / "huge.png", optimize=True)
+    assert (tmp_path / "huge.png").stat().st_size < 200_000
+    tracemalloc.start()
+    try:
+        with pytest.raises(MapError, match="too large"):
+            load_ros_map(write_yaml(tmp_path / "m.yaml", image="huge.png"))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 50 * 2**20  # refused without decoding the pixels

@@ -76,7 +76,7 @@ def maps(draw):
     h, w = draw(st.integers(1, 9)), draw(st.integers(1, 9))
     free = draw(bools((h, w)))
     occ = draw(bools((h, w))) & ~free
-    res = draw(st.floats(min_value=1e-6, max_value=1e6))
+    res = draw(st.floats(min_value=1e-3, max_value=10.0))  # common.grid's bounds
     return m.MapMsg.from_masks(draw(TEXT), res, (draw(FIN), draw(FIN)), draw(FIN), free, occ)
 
 
@@ -370,6 +370,30 @@ def test_sizes_over_the_limits_are_rejected_before_allocation():
     rejects(tamper(snap, shape=[10**5, 10**5]), m.ObservedSnapshot, "cells")
 
 
+def test_counts_over_the_per_type_bounds_are_rejected():
+    """Issue 18 row 4: within the byte limit but huge in count (a 10 M-range scan kept perception
+    busy 11 s; 100 k dynamic areas the planner 24.5 s; 5 M obstacle points the follower 13 s)."""
+    big = m.MAX_SCAN_BEAMS + 1
+    with pytest.raises(m.MessageError, match="more than the limit"):
+        m.Scan(0.0, 0, 0.0, 0.1, 0.0, 1.0, np.zeros(big, np.float32), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    s = scan()
+    wire = msgpack.unpackb(m.encode(s), raw=False)
+    wire["ranges_m"] = {"dtype": "<f4", "shape": [big], "data": bytes(4 * big)}
+    rejects(msgpack.packb(wire, use_bin_type=True), m.Scan, "more than the limit")
+    pts = np.zeros((m.MAX_POINTS + 1, 2))
+    with pytest.raises(m.MessageError, match="more than the limit"):
+        m.ObstaclePoints(0.0, 0, pts)
+    with pytest.raises(m.MessageError, match="more than the limit"):
+        m.Obstacles(0.0, 0, [], np.zeros((0, 2)), np.zeros((0, 2)), [], [], [], pts)
+    a = m.MAX_AREAS + 1
+    with pytest.raises(m.MessageError, match="more than the limit"):
+        m.DynamicAreas(0.0, 0, np.arange(a), np.zeros(a, bool), np.zeros(a), np.zeros(a, np.int64),
+                       np.zeros(a, np.int64), [np.zeros((3, 2))] * a, [np.zeros((0, 2), np.int32)] * a)
+    with pytest.raises(m.MessageError, match="more than the limit"):
+        m.Path(0.0, 0, np.zeros((m.MAX_PATH_POINTS + 1, 2)), True, 1.0)
+    assert m.MAX_SCAN_BEAMS >= 720 * 4  # the simulator's 720 beams and real 2-D lidars fit
+
+
 def test_cross_field_rules_are_enforced():
     with pytest.raises(m.MessageError, match="equal lengths"):
         m.Obstacles(0.0, 0, [1, 2], [[0.0, 0.0]], [[0.0, 0.0]], [0.1], [True], [True], np.zeros((0, 2)))
@@ -381,7 +405,7 @@ def test_cross_field_rules_are_enforced():
         m.MissionStatus(0.0, 0, "running", 1.5, "")
     with pytest.raises(m.MessageError, match="both free and occupied"):
         m.MapMsg.from_masks("x", 0.05, (0.0, 0.0), 0.0, np.ones((2, 2), bool), np.eye(2, dtype=bool))
-    with pytest.raises(m.MessageError, match="positive"):
+    with pytest.raises(m.MessageError, match="must lie in"):
         m.MapMsg.from_masks("x", 0.0, (0.0, 0.0), 0.0, np.ones((2, 2), bool), np.zeros((2, 2), bool))
     with pytest.raises(m.MessageError, match="packed bytes"):
         m.ObservedSnapshot(0.0, 0, (4, 4), np.zeros(1, np.uint8), np.zeros(2, np.uint8))

@@ -28,14 +28,14 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import MapError
-from common.grid import GridMap
+from common.grid import MAX_EXTENT_M, MAX_MAP_CELLS, MAX_RESOLUTION_M, MIN_RESOLUTION_M, GridMap
 
 __all__ = ["grid_from_occupancy", "load_ros_map", "read_map_yaml", "save_ros_map"]
 
 _MODES = ("trinary", "scale", "raw")
 _REQUIRED_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
 _MAX_FILE_BYTES = 512 * 1024 * 1024  # refuse absurd files before reading them
-_MAX_CELLS = 200_000_000  # 200 M cells: far above any building map
+_MAX_CELLS = MAX_MAP_CELLS  # checked on the image header, before any pixel is decoded
 
 # -- tiny YAML subset --------------------------------------------------------------------
 _KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -221,6 +221,11 @@ def _read_with_pillow(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray |
 
     try:
         with Image.open(io.BytesIO(data)) as img:
+            width, height = img.size  # from the header: a small file may declare a huge image
+            if width * height > _MAX_CELLS:
+                raise MapError(
+                    f"map image {str(path)!r} is too large ({width} x {height}, more than {_MAX_CELLS} cells)"
+                )
             img.load()
             mode = img.mode
             if mode in ("I;16", "I;16B", "I;16L", "I;16N", "I"):
@@ -262,6 +267,14 @@ def _number(doc: dict[str, object], key: str, path: Path) -> float:
     return value
 
 
+def _check_resolution(resolution_m: float, where: str) -> None:
+    if not MIN_RESOLUTION_M <= resolution_m <= MAX_RESOLUTION_M:
+        raise MapError(
+            f"{where}: resolution must lie in [{MIN_RESOLUTION_M:g}, {MAX_RESOLUTION_M:g}] m, "
+            f"got {resolution_m:g}"
+        )
+
+
 def _check_thresholds(occupied_thresh: float, free_thresh: float, where: str) -> None:
     for name, v in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
         if not (math.isfinite(v) and 0.0 <= v <= 1.0):
@@ -289,16 +302,15 @@ def load_ros_map(yaml_path: str | Path, *, free_thresh_override: float | None = 
     if not isinstance(image, str) or not image.strip():
         raise MapError(f"{where}: image must be a file name, got {image!r}")
     resolution_m = _number(doc, "resolution", path)
-    if resolution_m <= 0:
-        raise MapError(f"{where}: resolution must be positive, got {resolution_m}")
+    _check_resolution(resolution_m, where)
     origin = doc["origin"]
     if not isinstance(origin, list) or len(origin) != 3:
         raise MapError(f"{where}: origin must be a list [x, y, yaw], got {origin!r}")
     if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in origin):
         raise MapError(f"{where}: origin must hold three numbers, got {origin!r}")
     ox, oy, oyaw = (float(v) for v in origin)
-    if not all(math.isfinite(v) for v in (ox, oy, oyaw)):
-        raise MapError(f"{where}: origin must be finite, got {origin!r}")
+    if not all(math.isfinite(v) for v in (ox, oy, oyaw)) or max(abs(ox), abs(oy)) > MAX_EXTENT_M:
+        raise MapError(f"{where}: origin must be finite and within {MAX_EXTENT_M:g} m, got {origin!r}")
     negate = doc["negate"]
     if negate not in (0, 1) or (isinstance(negate, float)):
         raise MapError(f"{where}: negate must be 0, 1, true or false, got {negate!r}")
@@ -330,9 +342,12 @@ def load_ros_map(yaml_path: str | Path, *, free_thresh_override: float | None = 
             opaque = alpha >= 1.0
             occupied &= opaque
             free &= opaque
-    if min(occupied.shape) < 2:
-        h, w = occupied.shape
+    h, w = occupied.shape
+    if min(h, w) < 2:
         raise MapError(f"map image {str(image_path)!r} is too small ({w} x {h})")
+    if max(h, w) * resolution_m > MAX_EXTENT_M:
+        wide = max(h, w) * resolution_m
+        raise MapError(f"{where}: the map is {wide:g} m wide, more than {MAX_EXTENT_M:g} m")
     return GridMap(
         name=path.stem,
         free=np.ascontiguousarray(free[::-1]),
@@ -374,6 +389,9 @@ def grid_from_occupancy(
     _check_thresholds(float(occupied_thresh), float(free_thresh), where)
     if not (isinstance(resolution_m, (int, float)) and math.isfinite(resolution_m) and resolution_m > 0):
         raise MapError(f"{where}: resolution_m must be a positive number, got {resolution_m!r}")
+    _check_resolution(float(resolution_m), where)
+    if arr.size > MAX_MAP_CELLS:
+        raise MapError(f"{where}: {arr.shape[1]} x {arr.shape[0]} is more than {MAX_MAP_CELLS} cells")
     occupied = arr > occupied_thresh * 100.0
     free = (arr >= 0) & (arr < free_thresh * 100.0)
     return GridMap(

@@ -18,6 +18,7 @@ import numpy as np
 
 from common import messages as m
 from common.errors import PlanningError
+from common.message_rules import check_observed
 from common.mission.config import MissionConfig
 from common.mission.convert import area_views, pose_of, visible_obstacles
 from common.offline.plan import OfflinePlan
@@ -178,6 +179,7 @@ class PlannerStage:
 
     # -- internals -----------------------------------------------------------------------
     def _apply_observed(self, delta: m.ObservedDelta) -> None:
+        check_observed(delta, self.observed.target.shape)  # MessageError before any state changes
         self.observed.mark_observed(delta.cells_flat)
 
     def _path_blocked(self, speed: np.ndarray) -> bool:

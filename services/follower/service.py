@@ -23,7 +23,14 @@ from common.mission.follower_stage import FollowerStage
 from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import StepJoiner
 from services.runtime import Node
-from services.service_base import add_state_options, fetch_setup, open_service_recording, service_main
+from services.service_base import (
+    add_state_options,
+    fetch_setup,
+    last_step,
+    open_service_recording,
+    refuse_step,
+    service_main,
+)
 
 NAME = "follower"
 CACHE_STEPS = 8  # commands kept to answer a resent step
@@ -91,6 +98,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                 "points": node.queue(keys.obstacle_points, m.ObstaclePoints, maxlen=256),
             },
             early=("pose", "points"),  # before the path: the preview of the command
+            max_step=last_step(setup),
+            on_reject=node.reject,
         )
         store = open_store(args, net.mission_id, NAME, setup)
         state, resumed = resume(store, FollowerState(stage), node.log)
@@ -127,7 +136,12 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             t0 = time.perf_counter()
             if store is not None:  # write-ahead: the inputs of step k, before they change the state
                 store.log_step(k, pack_messages(msgs))
-            cmd = state.step(k, msgs, preview)
+            try:
+                cmd = state.step(k, msgs, preview)
+            except Exception as exc:  # a message no rule foresaw: refused, the service goes on
+                refuse_step(node, joiner, keys.path, k, f"cannot be processed ({type(exc).__name__}: {exc})")
+                preview = None
+                continue
             preview = None
             compute_s = time.perf_counter() - t0
         if cmd is not None:

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from typing import ClassVar
 
 from common import messages as m
+from common.message_rules import StampGuard
 from common.mission.perception_stage import PerceptionOutput, PerceptionStage
 from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import NewestInputs, StepJoiner
@@ -26,9 +27,12 @@ from services.service_base import (
     apply_snapshot,
     fetch_setup,
     fetch_snapshot,
+    last_step,
     open_service_recording,
+    refuse_step,
     serve_observed,
     service_main,
+    stamp_guard,
 )
 
 NAME = "perception"
@@ -84,7 +88,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     if args.realtime:  # the newest scan: it carries the pose it was taken from
         inputs = NewestInputs({"scan": node.latest(keys.scan, m.Scan)}, trigger="scan")
     else:
-        inputs = StepJoiner({"scan": node.queue(keys.scan, m.Scan, maxlen=256)})
+        inputs = StepJoiner({"scan": node.queue(keys.scan, m.Scan, maxlen=256)},
+                            max_step=last_step(setup), on_reject=node.reject)
         if resumed is not None:
             resume_joiner(inputs, resumed.last_step)
     end = node.latest(keys.sim_status, m.MissionStatus, history=True)
@@ -99,6 +104,9 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
         log = MissionLogger(rec, setup.scenario.grid)
     ask_peers = resumed is None  # a late or restarted service without stored state asks the planner
+    stamps: StampGuard = stamp_guard(args)  # the tracker needs stamps that never go back
+    if state.last["step"] >= 0:
+        stamps.accept(state.last["stamp_s"], time.monotonic())
 
     while not stop.is_set() and end.peek() is None:
         joined = inputs.next(0.25, stop=stop)
@@ -110,6 +118,10 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             out = state.cache.get(k)
         else:
             scan = joined.msgs["scan"]
+            why = stamps.why_not(scan.stamp_s, time.monotonic())
+            if why is not None:
+                refuse_step(node, inputs, keys.scan, k, why)
+                continue
             restored = None
             if ask_peers:  # on the first step: every peer's queryable is declared by then
                 ask_peers = False
@@ -118,8 +130,13 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             if store is not None:  # write-ahead: what enters the state at step k, before it does
                 msgs = {"scan": scan} | ({"restored": restored} if restored is not None else {})
                 store.log_step(k, pack_messages(msgs))
-            with lock:  # the free-space returns go out first: the follower starts on them
-                out = state.step(k, scan, restored, on_points=pub_points.put)
+            try:
+                with lock:  # the free-space returns go out first: the follower starts on them
+                    out = state.step(k, scan, restored, on_points=pub_points.put)
+            except Exception as exc:  # a message no rule foresaw: refused, the service goes on
+                refuse_step(node, inputs, keys.scan, k, f"cannot be processed ({type(exc).__name__}: {exc})")
+                continue
+            stamps.accept(scan.stamp_s, time.monotonic())
             compute_s = time.perf_counter() - t0
             if restored is not None and state.restored_cells:
                 n = state.restored_cells

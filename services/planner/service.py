@@ -9,6 +9,7 @@ and started again, it resumes where it stopped (tree, goal, branch, counters, pa
 from __future__ import annotations
 
 import argparse
+import functools
 import threading
 import time
 from collections.abc import Sequence
@@ -18,6 +19,7 @@ from typing import ClassVar
 import numpy as np
 
 from common import messages as m
+from common.message_rules import check_areas, check_observed
 from common.mission.planner_stage import PlannerOutput, PlannerStage
 from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import NewestInputs, StepJoiner
@@ -27,9 +29,12 @@ from services.service_base import (
     apply_snapshot,
     fetch_setup,
     fetch_snapshot,
+    last_step,
     open_service_recording,
+    refuse_step,
     serve_observed,
     service_main,
+    stamp_guard,
 )
 
 NAME = "planner"
@@ -97,11 +102,14 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     pub_goal = node.publisher(keys.goal, msg_type=m.Goal)
     pub_path = node.publisher(keys.path, msg_type=m.Path)
     pub_status = node.publisher(keys.mission_status, msg_type=m.MissionStatus)
-    observed_q = node.queue(keys.observed, m.ObservedDelta, maxlen=4096)
+    shape = tuple(setup.plan.grid.shape)  # indices of the messages must lie in the map
+    observed_q = node.queue(keys.observed, m.ObservedDelta, maxlen=4096,
+                            check=functools.partial(check_observed, shape=shape))
+    areas_check = functools.partial(check_areas, shape=shape)
     if args.realtime:  # newest pose / obstacles / areas, every observed delta (none may be lost)
         inputs = NewestInputs(
             {
-                "areas": node.latest(keys.dynamic_areas, m.DynamicAreas),
+                "areas": node.latest(keys.dynamic_areas, m.DynamicAreas, check=areas_check),
                 "pose": node.latest(keys.pose, m.Pose),
                 "obstacles": node.latest(keys.obstacles, m.Obstacles),
             },
@@ -112,9 +120,11 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             {
                 "pose": node.queue(keys.pose, m.Pose, maxlen=256),
                 "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
-                "areas": node.queue(keys.dynamic_areas, m.DynamicAreas, maxlen=256),
+                "areas": node.queue(keys.dynamic_areas, m.DynamicAreas, maxlen=256, check=areas_check),
                 "observed": observed_q,
-            }
+            },
+            max_step=last_step(setup),
+            on_reject=node.reject,
         )
         if resumed is not None:
             resume_joiner(inputs, resumed.last_step)
@@ -131,12 +141,20 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         log = MissionLogger(rec, setup.scenario.grid)
         log.log_map(setup.plan)
     ask_peers = resumed is None  # a late or restarted planner without stored state asks the perception
+    stamps = stamp_guard(args)  # the areas' stamps (perception's scans) never go back
+    if state.last["step"] >= 0:
+        stamps.accept(state.last["stamp_s"], time.monotonic())
 
     while not stop.is_set() and end.peek() is None:
         joined = inputs.next(0.25, stop=stop)
         if joined is None:
             continue
         k, msgs = joined.step, joined.msgs
+        if not joined.duplicate:
+            why = stamps.why_not(msgs["areas"].stamp_s, time.monotonic())
+            if why is not None:
+                refuse_step(node, inputs, keys.dynamic_areas, k, why)
+                continue
         restored = None
         if ask_peers and not joined.duplicate:  # first step: every peer's queryable is declared by then
             ask_peers = False
@@ -170,8 +188,13 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                 if restored is not None:
                     logged["restored"] = restored
                 store.log_step(k, pack_messages(logged))
-            with lock:
-                out = state.step(k, msgs, restored)
+            try:
+                with lock:
+                    out = state.step(k, msgs, restored)
+            except Exception as exc:  # a message no rule foresaw: refused, the service goes on
+                refuse_step(node, inputs, keys.pose, k, f"cannot be processed ({type(exc).__name__}: {exc})")
+                continue
+            stamps.accept(msgs["areas"].stamp_s, time.monotonic())
             compute_s = time.perf_counter() - t0
             if restored is not None and state.restored_cells:
                 n = state.restored_cells

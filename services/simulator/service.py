@@ -29,7 +29,7 @@ from common.mission.summary import build_summary
 from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import StepJoiner
 from services.runtime import Node
-from services.service_base import add_state_options, map_msg, open_service_recording, service_main
+from services.service_base import add_state_options, last_step, map_msg, open_service_recording, service_main
 
 NAME = "simulator"
 PLANNING_SIDE = ("perception", "planner", "follower")
@@ -146,6 +146,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
     wall0 = time.perf_counter()
     wall_before_s = 0.0  # wall time the mission ran in earlier processes
+            max_step=last_step(setup),
+            on_reject=node.reject,
     if resumed is None:
         state.started_unix_s = time.time()
     else:
