@@ -6,6 +6,15 @@ and publishes CDR LaserScan / Odometry (odom frame = map frame) on ``[prefix/]sc
 ``[prefix/]odom``; optionally the OccupancyGrid on ``[prefix/]map`` (cached for late joiners, as
 a transient-local map_server). It moves by the Twists it receives on ``[prefix/]cmd_vel`` and
 records them with their wall-clock times; it checks its own collisions with the walls.
+
+Variants of today's ROS 2 robots:
+- ``stamped=True``: it obeys only geometry_msgs/TwistStamped (Jazzy's diff_drive_controller and
+  Nav2 default); a plain Twist does not decode and is ignored;
+- ``localisation="tf"``: no odometry topic; ``/tf`` carries ``odom -> base_link`` (odometry from
+  the start) and ``map -> odom`` (the start, as a localiser's correction), REP-105;
+- ``tf_static=True``: ``base_link -> laser`` (its mount) on ``/tf_static``, cached (latched);
+- it records what the bridge publishes back for RViz: nav_msgs/Path, the goal PoseStamped and
+  the dynamic areas' MarkerArray, decoded.
 """
 
 from __future__ import annotations
@@ -22,6 +31,7 @@ import zenoh.ext
 from common.geometry import Pose2D, wrap_angle_rad
 from common.grid import GridMap
 from common.ros_cdr import RosTypes
+from common.ros_tf import Transform2D, inverse
 from common.scan import LaserScan
 from common.sim.collision import BlockedField, disc_hits_blocked
 from common.sim.config import SimConfig
@@ -47,6 +57,9 @@ class Twist:
     wall_s: float  # time.monotonic() at arrival
     v_mps: float
     w_rps: float
+    frame_id: str = ""  # TwistStamped header (stamped robots)
+    stamp_s: float | None = None  # TwistStamped stamp (stamped robots)
+    robot_clock_s: float = 0.0  # the robot's clock when it arrived
 
     @property
     def zero(self) -> bool:
@@ -56,7 +69,8 @@ class Twist:
 class FakeRosRobot:
     def __init__(self, endpoint: str, *, grid: GridMap, start: Pose2D, prefix: str = "",
                  rate_hz: float = 20.0, mount: Pose2D = MOUNT, radius_m: float = 0.2,
-                 range_max_m: float = 20.0, publish_map: bool = False, distro: str = "humble") -> None:
+                 range_max_m: float = 20.0, publish_map: bool = False, distro: str = "humble",
+                 stamped: bool = False, localisation: str = "odom", tf_static: bool = False) -> None:
         self.endpoint = endpoint
         self.grid = grid
         self.prefix = prefix
@@ -64,6 +78,12 @@ class FakeRosRobot:
         self.mount = mount
         self.radius_m = radius_m
         self.publish_map = publish_map
+        self.stamped = stamped
+        self.localisation = localisation
+        self.tf_static = tf_static
+        self.start = start
+        self.stamp_now = 0.0  # the robot clock of the last tick
+        self.rviz: dict[str, list] = {"mada_path": [], "mada_goal": [], "mada_dynamic_areas": []}
         self.rt = RosTypes(distro)
         self.field = BlockedField.from_grid(grid)
         self.laser = LaserModel(self.field, SimConfig(
@@ -119,13 +139,44 @@ class FakeRosRobot:
 
     # -- the robot --------------------------------------------------------------------------
     def _on_twist(self, sample: zenoh.Sample) -> None:
+        frame, stamp = "", None
         try:
-            v, w = self.rt.decode_twist(sample.payload.to_bytes())
+            if self.stamped:
+                v, w, stamp, frame = self.rt.decode_twist_stamped(sample.payload.to_bytes())
+            else:
+                v, w = self.rt.decode_twist(sample.payload.to_bytes())
         except Exception:
-            return
+            return  # not the message type this controller subscribes to
         with self._lock:
-            self.twists.append(Twist(time.monotonic(), v, w))
+            self.twists.append(Twist(time.monotonic(), v, w, frame, stamp, self.stamp_now))
             self._cmd = (v, w)
+
+    def _on_rviz(self, topic: str, decode):
+        def callback(sample: zenoh.Sample) -> None:
+            try:
+                value = decode(sample.payload.to_bytes())
+            except Exception as exc:
+                value = exc  # kept: a test fails on it
+            with self._lock:
+                self.rviz[topic].append(value)
+
+        return callback
+
+    def rviz_copy(self, topic: str) -> list:
+        with self._lock:
+            return list(self.rviz[topic])
+
+    def wait_for_rviz(self, topic: str, predicate, *, timeout_s: float):
+        """The first decoded message on ``topic`` satisfying ``predicate`` (None at the deadline)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for value in self.rviz_copy(topic):
+                if isinstance(value, Exception):
+                    raise AssertionError(f"{topic} did not decode: {value}")
+                if predicate(value):
+                    return value
+            self._stop.wait(0.01)  # polling a recorded list, not a synchronisation sleep
+        return None
 
     def _scan(self, pose: Pose2D, stamp_s: float) -> LaserScan:
         lp = pose.compose(self.mount)
@@ -142,9 +193,19 @@ class FakeRosRobot:
             self.error = exc
             return
         try:
-            sub = session.declare_subscriber(self.key("cmd_vel"), self._on_twist)
+            subs = [session.declare_subscriber(self.key("cmd_vel"), self._on_twist)]
+            decoders = {"mada_path": self.rt.decode_path, "mada_goal": self.rt.decode_pose_stamped,
+                        "mada_dynamic_areas": self.rt.decode_marker_array}
+            subs += [session.declare_subscriber(self.key(t), self._on_rviz(t, d))
+                     for t, d in decoders.items()]
             pub_scan = session.declare_publisher(self.key("scan"))
             pub_odom = session.declare_publisher(self.key("odom"))
+            pub_tf = session.declare_publisher(self.key("tf"))
+            if self.tf_static:
+                pub_static = zenoh.ext.declare_advanced_publisher(
+                    session, self.key("tf_static"), cache=zenoh.ext.CacheConfig(1), publisher_detection=True
+                )
+                pub_static.put(self.rt.encode_tf([Transform2D("base_link", "laser", self.mount, 0.0)]))
             if self.publish_map:
                 pub_map = zenoh.ext.declare_advanced_publisher(
                     session, self.key("map"), cache=zenoh.ext.CacheConfig(1), publisher_detection=True
@@ -168,12 +229,20 @@ class FakeRosRobot:
                         nxt = Pose2D(p.x_m, p.y_m, nxt.yaw_rad)  # the wall stops it
                     self._pose = nxt
                 stamp = 1000.0 + tick * dt  # the robot's own clock
+                self.stamp_now = stamp
                 if self.odom_enabled.is_set():
-                    pub_odom.put(self.rt.encode_odometry(nxt, stamp, v, w))
+                    if self.localisation == "tf":  # odom starts at the start pose; map -> odom = start
+                        pub_tf.put(self.rt.encode_tf([
+                            Transform2D("map", "odom", self.start, stamp),
+                            Transform2D("odom", "base_link", inverse(self.start).compose(nxt), stamp),
+                        ]))
+                    else:
+                        pub_odom.put(self.rt.encode_odometry(nxt, stamp, v, w))
                 pub_scan.put(self.rt.encode_scan(self._scan(nxt, stamp)))
                 # fixed-rate loop of the simulated robot (not a test synchronisation)
                 self._stop.wait(max(0.0, t0 + tick * dt - time.monotonic()))
-            sub.undeclare()
+            for sub in subs:
+                sub.undeclare()
         except BaseException as exc:
             self.error = exc
         finally:

@@ -43,8 +43,13 @@ def test_bridge_config_keys_and_validation():
     assert cfg.key(cfg.scan_topic) == "bot1/scan" and cfg.key(cfg.cmd_vel_topic) == "bot1/cmd_vel"
     assert BridgeConfig().key("odom") == "odom"
     assert cfg.mount == Pose2D(0.0, 0.0, 0.0)
+    assert not BridgeConfig().stamped and BridgeConfig(distro="jazzy").stamped  # Jazzy: TwistStamped
+    assert BridgeConfig(cmd_vel_type="twist_stamped").stamped and not BridgeConfig(
+        distro="jazzy", cmd_vel_type="twist").stamped
+    assert BridgeConfig().path_topic == "mada_path" and BridgeConfig().base_frame == "base_link"
     for bad in ({"pose_source": "gps"}, {"distro": "noetic"}, {"cmd_timeout_s": 0.0},
-                {"scan_topic": "sc*an"}, {"laser_x_m": float("nan")}):
+                {"scan_topic": "sc*an"}, {"laser_x_m": float("nan")}, {"cmd_vel_type": "ackermann"},
+                {"base_frame": ""}, {"path_topic": "a//b"}):
         with pytest.raises(ConfigError):
             BridgeConfig(**bad)
 
@@ -79,7 +84,7 @@ def test_safe_command_stops_on_stale_inputs_and_clamps():
 class Rig:
     """Router node + fake robot + processes of the stack."""
 
-    def __init__(self, tmp_path: Path, robot_ns: str, *, publish_map: bool = False) -> None:
+    def __init__(self, tmp_path: Path, robot_ns: str, *, publish_map: bool = False, **robot: object) -> None:
         self.tmp = tmp_path
         self.keys = Keys(robot_ns)
         self.endpoint = loopback_endpoint(free_tcp_port())
@@ -88,7 +93,7 @@ class Rig:
         self.map_yaml = tmp_path / "room.yaml"
         save_ros_map(self.grid, self.map_yaml)
         self.robot = FakeRosRobot(self.endpoint, grid=self.grid, start=START, prefix="bot1",
-                                  publish_map=publish_map)
+                                  publish_map=publish_map, **robot)
         self.procs: list[subprocess.Popen] = []
         self._stop_cmds = threading.Event()
 
@@ -114,8 +119,9 @@ class Rig:
         self.procs.append(proc)
         return proc
 
-    def spawn_bridge(self, *extra: str) -> subprocess.Popen:
-        proc = self.spawn("bridge", "--ros-prefix", "bot1", "--laser-x", "0.1", "--laser-y", "0.05",
+    def spawn_bridge(self, *extra: str, mount: tuple[str, ...] = ("--laser-x", "0.1", "--laser-y", "0.05")
+                     ) -> subprocess.Popen:
+        proc = self.spawn("bridge", "--ros-prefix", "bot1", *mount,
                           "--cmd-timeout", str(CMD_TIMEOUT_S), "--pose-timeout", str(POSE_TIMEOUT_S),
                           "--out", str(self.tmp / "out"), *extra)
         self.wait_alive("bridge", proc)
@@ -273,3 +279,87 @@ def test_end_to_end_monitoring_mission_in_real_time(tmp_path):
         summary = json.loads((tmp_path / "out" / "summary.json").read_text())
         assert summary["monitored_ratio"] >= first.monitored_ratio + 0.15  # the bridge saw it rise too
         assert summary["path_length_m"] > 1.0 and summary["steps"] > 100  # it really drove
+
+
+# -- the ROS 2 robots of today: Jazzy's TwistStamped, TF localisation, RViz topics -----------------
+def _areas(step: int) -> m.DynamicAreas:
+    square = np.array([[6.0, 1.0], [7.0, 1.0], [7.0, 2.0], [6.0, 2.0]])
+    triangle = np.array([[7.5, 5.0], [8.5, 5.0], [8.0, 6.0]])
+    return m.DynamicAreas(
+        stamp_s=1000.0 + step * 0.05, step=step, area_ids=np.array([3, 4], np.int64),
+        dense=np.array([True, False]), density=np.array([0.9, 0.1]), n_obstacles=np.array([5, 1], np.int64),
+        area_cells=np.array([100, 40], np.int64), polygons=[square, triangle],
+        cells=[np.zeros((0, 2), np.int32), np.zeros((0, 2), np.int32)],
+    )
+
+
+@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+def test_a_stamped_robot_localised_only_through_tf_moves_and_sees_path_goal_and_areas(tmp_path, distro):
+    """A robot that obeys only TwistStamped (Jazzy's default; on Humble on request), publishes no
+    odometry (map -> odom -> base_link on /tf) and its laser mount only on /tf_static."""
+    with Rig(tmp_path, f"t-bridge-tf-{distro}", stamped=True, localisation="tf", tf_static=True,
+             distro=distro) as rig:
+        extra = ["--distro", distro, "--pose-source", "tf", "--map", str(rig.map_yaml)]
+        if distro == "humble":
+            extra += ["--cmd-vel-type", "twist_stamped"]
+        proc = rig.spawn_bridge(*extra, mount=())  # no --laser-x/-y: the mount must come from /tf_static
+        cfg = rig.node.get(rig.keys.mission_config, m.MissionConfigMsg, timeout_s=DEADLINE_S)
+        start = json.loads(cfg.config_json)["start"]
+        assert start == pytest.approx([START.x_m, START.y_m, START.yaw_rad], abs=1e-6)  # map <- odom <- base
+
+        pose_rx = rig.node.latest(rig.keys.pose, m.Pose)
+        scan_rx = rig.node.latest(rig.keys.scan, m.Scan)
+        t0 = time.monotonic()
+        stream = rig.command_stream(0.2, 0.0)
+        first = rig.robot.wait_for_twist(_moving(0.2), after_s=t0, timeout_s=DEADLINE_S)
+        assert first is not None, "the stamped robot never got a TwistStamped it could decode"
+        assert first.frame_id == "base_link"
+        assert abs(first.stamp_s - first.robot_clock_s) < 0.5  # stamped in the robot's clock
+        moved = pose_rx.wait_for(lambda p: p.x_m > START.x_m + 0.2, timeout_s=DEADLINE_S)
+        assert moved is not None, "the pose from TF did not follow the robot"
+        assert abs(moved.x_m - rig.robot.pose.x_m) < 0.3 and abs(moved.y_m - START.y_m) < 0.05
+        assert moved.v_mps == pytest.approx(0.2, abs=0.05)  # velocity from consecutive TF samples
+        scan = scan_rx.wait_for(lambda s: True, timeout_s=DEADLINE_S)
+        assert (scan.mount_x_m, scan.mount_y_m) == pytest.approx((0.1, 0.05))  # from /tf_static
+        rig.stop_commands(stream)
+
+        # the planner's path and goal, perception's dynamic areas: back on the ROS side for RViz
+        pub_path = rig.node.publisher(rig.keys.path, msg_type=m.Path)
+        pub_goal = rig.node.publisher(rig.keys.goal, msg_type=m.Goal)
+        pub_areas = rig.node.publisher(rig.keys.dynamic_areas, msg_type=m.DynamicAreas)
+        pts = np.array([[2.0, 4.0], [3.0, 4.0], [3.0, 5.0]])
+        pub_path.put(m.Path(stamp_s=1001.5, step=30, points_xy=pts, replanned=True, planning_ms=2.0))
+        pub_goal.put(m.Goal(stamp_s=1001.5, step=30, has_goal=True, x_m=3.0, y_m=5.0, partition=2,
+                            branch=np.array([0, 2], np.int64), reason="test", t_wait_s=0.0))
+        pub_areas.put(_areas(30))
+        path = rig.robot.wait_for_rviz("mada_path", lambda p: len(p.poses) == 3, timeout_s=DEADLINE_S)
+        assert path is not None and path.frame_id == "map" and path.stamp_s == pytest.approx(1001.5)
+        np.testing.assert_allclose(path.poses[:, :2], pts)
+        np.testing.assert_allclose(path.poses[:, 2], [0.0, math.pi / 2, math.pi / 2], atol=1e-9)
+        goal = rig.robot.wait_for_rviz("mada_goal", lambda g: True, timeout_s=DEADLINE_S)
+        assert goal is not None and (goal[0].x_m, goal[0].y_m, goal[2]) == (3.0, 5.0, "map")
+        markers = rig.robot.wait_for_rviz("mada_dynamic_areas", lambda a: len(a) == 3, timeout_s=DEADLINE_S)
+        assert markers is not None
+        assert markers[0].action == 3  # DELETEALL first: areas that vanished disappear
+        square, triangle = markers[1], markers[2]
+        assert (square.type, square.action, square.frame_id) == (4, 0, "map")  # LINE_STRIP, ADD
+        np.testing.assert_allclose(square.points_xy, np.vstack([_areas(0).polygons[0], [[6.0, 1.0]]]))
+        assert len(triangle.points_xy) == 4  # closed ring
+        assert square.rgba[0] > 0.8 and square.rgba[1] < 0.2  # dense: red
+        assert triangle.rgba[0] > 0.9 and 0.4 < triangle.rgba[1] < 0.8  # not dense: orange
+        err = rig.terminate(proc)
+        assert "laser mount (0.100, 0.050, 0.000) from /tf_static (base_link -> laser)" in err
+        assert rig.robot.twists_copy()[-1].zero and rig.robot.twists_copy()[-1].frame_id == "base_link"
+        assert rig.robot.collisions == 0
+
+
+def test_a_stamped_robot_does_not_move_on_a_plain_twist(tmp_path):
+    """The Jazzy robot of the issue: with the Humble default (plain Twist) it never moves."""
+    with Rig(tmp_path, "t-bridge-plain", stamped=True, distro="jazzy") as rig:
+        proc = rig.spawn_bridge("--distro", "jazzy", "--cmd-vel-type", "twist", "--map", str(rig.map_yaml))
+        pose_rx = rig.node.latest(rig.keys.pose, m.Pose)
+        stream = rig.command_stream(0.2, 0.0)
+        assert pose_rx.wait_for(lambda p: p.step >= 40, timeout_s=DEADLINE_S) is not None  # 2 s of scans
+        rig.stop_commands(stream)
+        rig.terminate(proc)
+        assert rig.robot.twists_copy() == [] and rig.robot.pose == START

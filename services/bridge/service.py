@@ -26,7 +26,6 @@ import threading
 import time
 import tomllib
 import uuid
-from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,22 +34,24 @@ import numpy as np
 
 from common import messages as m
 from common.errors import ConfigError, UserInputError
-from common.geometry import Pose2D, wrap_angle_rad
+from common.geometry import Pose2D
 from common.grid import GridMap
 from common.mission.config import MissionConfig
 from common.mission.convert import pose_msg, scan_msg
 from common.mission.setup import setup_from_grid
 from common.robot import RobotConfig
-from common.ros_cdr import CdrError, RobotState, RosTypes
-from common.scan import LaserScan
+from common.ros_cdr import CdrError, RosTypes
 from common.sensor_model import LaserMount
+from services.bridge.inputs import RobotInputs
 from services.runtime import Node
 from services.service_base import map_msg, open_service_recording, service_main
 
 NAME = "bridge"
-POSE_SOURCES = ("odom", "amcl_pose")
+POSE_SOURCES = ("odom", "amcl_pose", "tf")
+CMD_VEL_TYPES = ("auto", "twist", "twist_stamped")  # auto: TwistStamped on Jazzy, Twist on Humble
 MAP_FROM_TOPIC = "topic"  # --map topic (the default): the first OccupancyGrid on the map topic
 DEFAULT_VISIBILITY_M = 5.0  # Sec. 8.5: the real robot monitors within v_r = 5 m
+TF_STATIC_WAIT_S = 2.0  # how long the start waits for a /tf_static laser mount before the options
 _TOPIC_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_/-")
 
 
@@ -74,13 +75,23 @@ class BridgeConfig:
     scan_topic: str = "scan"  # sensor_msgs/msg/LaserScan topic
     odom_topic: str = "odom"  # nav_msgs/msg/Odometry topic (pose and twist)
     amcl_topic: str = "amcl_pose"  # geometry_msgs/msg/PoseWithCovarianceStamped topic
-    cmd_vel_topic: str = "cmd_vel"  # geometry_msgs/msg/Twist topic the robot obeys
+    cmd_vel_topic: str = "cmd_vel"  # geometry_msgs/msg/Twist or TwistStamped topic the robot obeys
     map_topic: str = "map"  # nav_msgs/msg/OccupancyGrid topic (when no map file is given)
-    pose_source: str = "odom"  # "odom" (odometry in the map frame) or "amcl_pose" (AMCL + odometry)
+    tf_topic: str = "tf"  # tf2_msgs/msg/TFMessage, dynamic transforms (pose source tf)
+    tf_static_topic: str = "tf_static"  # tf2_msgs/msg/TFMessage, static transforms (the laser mount)
+    path_topic: str = "mada_path"  # nav_msgs/msg/Path out: the planned path, for RViz
+    goal_topic: str = "mada_goal"  # geometry_msgs/msg/PoseStamped out: the goal, for RViz
+    areas_topic: str = "mada_dynamic_areas"  # visualization_msgs/msg/MarkerArray out: dynamic areas
+    pose_source: str = "odom"  # "odom" (odometry = map frame), "amcl_pose" (AMCL + odometry), "tf"
     distro: str = "humble"  # ROS 2 distro of the message definitions: humble | jazzy
-    laser_x_m: float = 0.0  # laser position ahead of the robot centre, metres
-    laser_y_m: float = 0.0  # laser position left of the robot centre, metres
-    laser_yaw_rad: float = 0.0  # laser heading relative to the robot, radians
+    cmd_vel_type: str = "auto"  # "twist", "twist_stamped", or "auto": stamped on jazzy, plain on humble
+    map_frame: str = "map"  # REP-105 frames: the map (path, goal and areas are published in it)
+    odom_frame: str = "odom"  # the odometry frame (map -> odom from the localiser on /tf)
+    base_frame: str = "base_link"  # the robot body (odom -> base_link; TwistStamped frame_id)
+    laser_from_tf: bool = True  # the laser mount from /tf_static (base_frame -> scan frame) if it is there
+    laser_x_m: float = 0.0  # laser position ahead of the robot centre, metres (without /tf_static)
+    laser_y_m: float = 0.0  # laser position left of the robot centre, metres (without /tf_static)
+    laser_yaw_rad: float = 0.0  # laser heading relative to the robot, radians (without /tf_static)
     cmd_timeout_s: float = 0.5  # zero Twist when no CmdVel came for this long, seconds
     pose_timeout_s: float = 0.5  # zero Twist when odometry stopped for this long, seconds
     cmd_rate_hz: float = 20.0  # Twist rate towards the robot (commands are also sent on arrival), Hz
@@ -90,7 +101,7 @@ class BridgeConfig:
             object.__setattr__(self, "ros_prefix", _topic_key(self.ros_prefix, "ros-prefix"))
         else:
             object.__setattr__(self, "ros_prefix", "")
-        for name in ("scan_topic", "odom_topic", "amcl_topic", "cmd_vel_topic", "map_topic"):
+        for name in _TOPIC_FIELDS:
             object.__setattr__(self, name, _topic_key(getattr(self, name), name.replace("_", "-")))
         if self.pose_source not in POSE_SOURCES:
             raise ConfigError(
@@ -98,6 +109,18 @@ class BridgeConfig:
             )
         if self.distro not in ("humble", "jazzy"):
             raise ConfigError(f"distro must be humble or jazzy, got {self.distro!r}")
+        if self.cmd_vel_type not in CMD_VEL_TYPES:
+            raise ConfigError(
+                f"cmd-vel-type must be one of {', '.join(CMD_VEL_TYPES)}, got {self.cmd_vel_type!r}"
+            )
+        for name in ("map_frame", "odom_frame", "base_frame"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value.strip("/") or not set(value) <= _TOPIC_CHARS:
+                what = name.replace("_", "-")
+                raise ConfigError(f"{what} must be a frame id like 'base_link', got {value!r}")
+            object.__setattr__(self, name, value.strip().lstrip("/"))
+        if not isinstance(self.laser_from_tf, bool):
+            raise ConfigError(f"laser_from_tf must be true or false, got {self.laser_from_tf!r}")
         LaserMount(self.laser_x_m, self.laser_y_m, self.laser_yaw_rad)  # validates
         for name in ("cmd_timeout_s", "pose_timeout_s", "cmd_rate_hz"):
             if not _positive(getattr(self, name)):
@@ -111,11 +134,26 @@ class BridgeConfig:
     def mount(self) -> Pose2D:
         return LaserMount(self.laser_x_m, self.laser_y_m, self.laser_yaw_rad).pose
 
+    @property
+    def stamped(self) -> bool:
+        """TwistStamped on cmd_vel (Jazzy's diff_drive_controller and Nav2 default), else Twist."""
+        if self.cmd_vel_type == "auto":
+            return self.distro == "jazzy"
+        return self.cmd_vel_type == "twist_stamped"
+
+
+_TOPIC_FIELDS = ("scan_topic", "odom_topic", "amcl_topic", "cmd_vel_topic", "map_topic", "tf_topic",
+                 "tf_static_topic", "path_topic", "goal_topic", "areas_topic")
+
 
 _CLI_FIELDS = {  # option dest -> BridgeConfig field
     "ros_prefix": "ros_prefix", "scan_topic": "scan_topic", "odom_topic": "odom_topic",
     "amcl_topic": "amcl_topic", "cmd_vel_topic": "cmd_vel_topic", "map_topic": "map_topic",
-    "pose_source": "pose_source", "distro": "distro", "laser_x": "laser_x_m", "laser_y": "laser_y_m",
+    "tf_topic": "tf_topic", "tf_static_topic": "tf_static_topic", "path_topic": "path_topic",
+    "goal_topic": "goal_topic", "areas_topic": "areas_topic",
+    "pose_source": "pose_source", "distro": "distro", "cmd_vel_type": "cmd_vel_type",
+    "map_frame": "map_frame", "odom_frame": "odom_frame", "base_frame": "base_frame",
+    "laser_from_tf": "laser_from_tf", "laser_x": "laser_x_m", "laser_y": "laser_y_m",
     "laser_yaw": "laser_yaw_rad", "cmd_timeout": "cmd_timeout_s", "pose_timeout": "pose_timeout_s",
     "cmd_rate": "cmd_rate_hz",
 }
@@ -179,106 +217,6 @@ def safe_command(now_s: float, *, running: bool, cmd: m.CmdVel | None, cmd_wall_
     return float(v), float(w), "following"
 
 
-def _inverse(p: Pose2D) -> Pose2D:
-    c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
-    return Pose2D(-(c * p.x_m + s * p.y_m), s * p.x_m - c * p.y_m, float(wrap_angle_rad(-p.yaw_rad)))
-
-
-class RobotInputs:
-    """The robot's newest data, filled from zenoh's threads: odometry history, AMCL, scans, map."""
-
-    def __init__(self, pose_source: str, *, odom_history: int = 200) -> None:
-        self.pose_source = pose_source
-        self._cond = threading.Condition()
-        self._odom: deque[RobotState] = deque(maxlen=odom_history)
-        self._odom_wall_s = -math.inf
-        self._correction: Pose2D | None = None  # map <- odom, from the last AMCL pose
-        self._scan: LaserScan | None = None
-        self._scan_seq = 0
-        self._scan_taken = 0
-        self._grid: GridMap | None = None
-        self.path_length_m = 0.0
-
-    def offer_odom(self, st: RobotState) -> None:
-        with self._cond:
-            if self._odom:
-                prev = self._odom[-1].pose
-                self.path_length_m += math.hypot(st.pose.x_m - prev.x_m, st.pose.y_m - prev.y_m)
-            self._odom.append(st)
-            self._odom_wall_s = time.monotonic()
-            self._cond.notify_all()
-
-    def offer_amcl(self, st: RobotState) -> None:
-        with self._cond:
-            if not self._odom:
-                return  # AMCL is carried forward by odometry: wait for the first odometry
-            near = min(self._odom, key=lambda o: abs(o.stamp_s - st.stamp_s))
-            self._correction = st.pose.compose(_inverse(near.pose))
-            self._cond.notify_all()
-
-    def offer_scan(self, scan: LaserScan) -> None:
-        with self._cond:
-            self._scan = scan
-            self._scan_seq += 1
-            self._cond.notify_all()
-
-    def offer_grid(self, grid: GridMap) -> None:
-        with self._cond:
-            if self._grid is None:
-                self._grid = grid
-                self._cond.notify_all()
-
-    @property
-    def odom_wall_s(self) -> float:
-        with self._cond:
-            return self._odom_wall_s
-
-    def state_at(self, stamp_s: float | None = None) -> RobotState | None:
-        """The map-frame state nearest to ``stamp_s`` (newest when None), or None if unknown yet."""
-        with self._cond:
-            return self._state_locked(stamp_s)
-
-    def _state_locked(self, stamp_s: float | None) -> RobotState | None:
-        if not self._odom:
-            return None
-        st = self._odom[-1] if stamp_s is None else min(self._odom, key=lambda o: abs(o.stamp_s - stamp_s))
-        if self.pose_source == "odom":
-            return st
-        if self._correction is None:
-            return None
-        return RobotState(self._correction.compose(st.pose), st.stamp_s, st.velocity)
-
-    def wait(self, predicate: Callable[[], bool], timeout_s: float, stop: threading.Event) -> bool:
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while not predicate():
-                rem = deadline - time.monotonic()
-                if rem <= 0 or stop.is_set():
-                    return False
-                self._cond.wait(min(rem, 0.1))
-            return True
-
-    def first_pose(self, timeout_s: float, stop: threading.Event) -> RobotState | None:
-        ok = self.wait(lambda: self._state_locked(None) is not None, timeout_s, stop)
-        return self.state_at() if ok else None
-
-    def grid(self, timeout_s: float, stop: threading.Event) -> GridMap | None:
-        self.wait(lambda: self._grid is not None, timeout_s, stop)
-        with self._cond:
-            return self._grid
-
-    def take_scan(self, timeout_s: float) -> LaserScan | None:
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while self._scan_seq == self._scan_taken:
-                rem = deadline - time.monotonic()
-                if rem <= 0:
-                    return None
-                self._cond.wait(rem)
-            self._scan_taken = self._scan_seq
-            return self._scan
-
-
 # --------------------------------------------------------------------------- options
 def configure(p: argparse.ArgumentParser) -> None:
     from services.cli import add_mission_options
@@ -292,8 +230,22 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--amcl-topic", default=None, help="PoseWithCovarianceStamped topic (default: amcl_pose)")
     p.add_argument("--cmd-vel-topic", default=None, help="Twist topic of the robot (default: cmd_vel)")
     p.add_argument("--map-topic", default=None, help="OccupancyGrid topic when no --map (default: map)")
-    p.add_argument("--pose-source", choices=POSE_SOURCES, default=None, help="odom (default) or amcl_pose")
+    p.add_argument("--tf-topic", default=None, help="TFMessage topic (default: tf)")
+    p.add_argument("--tf-static-topic", default=None, help="static TFMessage topic (default: tf_static)")
+    p.add_argument("--path-topic", default=None, help="nav_msgs/Path out, for RViz (default: mada_path)")
+    p.add_argument("--goal-topic", default=None, help="PoseStamped out, for RViz (default: mada_goal)")
+    p.add_argument("--areas-topic", default=None,
+                   help="MarkerArray out, for RViz (default: mada_dynamic_areas)")
+    p.add_argument("--pose-source", choices=POSE_SOURCES, default=None,
+                   help="odom (default), amcl_pose, or tf (map -> odom -> base_link on /tf)")
     p.add_argument("--distro", choices=("humble", "jazzy"), default=None, help="ROS 2 distro (humble)")
+    p.add_argument("--cmd-vel-type", choices=CMD_VEL_TYPES, default=None,
+                   help="auto (default: TwistStamped on jazzy, Twist on humble), twist or twist_stamped")
+    p.add_argument("--map-frame", default=None, help="map frame (default: map)")
+    p.add_argument("--odom-frame", default=None, help="odometry frame (default: odom)")
+    p.add_argument("--base-frame", default=None, help="robot frame (default: base_link)")
+    p.add_argument("--laser-from-tf", action=argparse.BooleanOptionalAction, default=None,
+                   help="take the laser mount from /tf_static when it has it (default: yes)")
     p.add_argument("--laser-x", type=float, default=None, help="laser mount x in the robot frame, m")
     p.add_argument("--laser-y", type=float, default=None, help="laser mount y in the robot frame, m")
     p.add_argument("--laser-yaw", type=float, default=None, help="laser mount yaw in the robot frame, rad")
@@ -342,8 +294,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     cfg, mission_table, map_file = bridge_config(args)
     rt = RosTypes(cfg.distro)
     keys = node.keys
-    robot_in = RobotInputs(cfg.pose_source)
-    mount = cfg.mount
+    robot_in = RobotInputs(cfg.pose_source, map_frame=cfg.map_frame, odom_frame=cfg.odom_frame,
+                           base_frame=cfg.base_frame)
     if args.start is not None:
         node.log("--start is ignored: the robot's first pose is the start")
 
@@ -366,25 +318,28 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
         return callback
 
-    subs = [
-        node.session.declare_subscriber(
-            cfg.key(cfg.odom_topic), on_ros(cfg.key(cfg.odom_topic), rt.decode_odometry, robot_in.offer_odom)
-        ),
-        node.session.declare_subscriber(
-            cfg.key(cfg.scan_topic),
-            on_ros(cfg.key(cfg.scan_topic), lambda b: rt.decode_scan(b, mount=mount), robot_in.offer_scan),
-        ),
-    ]
+    def subscribe(topic: str, decode: Callable[[bytes], object], sink: Callable[[object], None], *,
+                  latched: bool = False):
+        key = cfg.key(topic)
+        if latched:  # transient-local on the ROS side: fetch what was published before we came
+            return zenoh.ext.declare_advanced_subscriber(
+                node.session, key, on_ros(key, decode, sink),
+                history=zenoh.ext.HistoryConfig(detect_late_publishers=True),
+            )
+        return node.session.declare_subscriber(key, on_ros(key, decode, sink))
+
+    subs = [subscribe(cfg.scan_topic, rt.decode_scan_framed, robot_in.offer_scan)]
+    if cfg.pose_source == "tf":
+        subs.append(subscribe(cfg.tf_topic, rt.decode_tf, robot_in.offer_tf))
+    else:
+        subs.append(subscribe(cfg.odom_topic, rt.decode_odometry, robot_in.offer_odom))
     if cfg.pose_source == "amcl_pose":
-        subs.append(node.session.declare_subscriber(
-            cfg.key(cfg.amcl_topic), on_ros(cfg.key(cfg.amcl_topic), rt.decode_pose_cov, robot_in.offer_amcl)
-        ))
+        subs.append(subscribe(cfg.amcl_topic, rt.decode_pose_cov, robot_in.offer_amcl))
+    if cfg.laser_from_tf:
+        subs.append(subscribe(cfg.tf_static_topic, rt.decode_tf,
+                              lambda tfs: robot_in.offer_tf(tfs, static=True), latched=True))
     if map_file is None:
-        subs.append(zenoh.ext.declare_advanced_subscriber(
-            node.session, cfg.key(cfg.map_topic),
-            on_ros(cfg.key(cfg.map_topic), rt.decode_occupancy_grid, robot_in.offer_grid),
-            history=zenoh.ext.HistoryConfig(detect_late_publishers=True),
-        ))
+        subs.append(subscribe(cfg.map_topic, rt.decode_occupancy_grid, robot_in.offer_grid, latched=True))
     twist_pub = node.session.declare_publisher(
         cfg.key(cfg.cmd_vel_topic), congestion_control=zenoh.CongestionControl.BLOCK
     )
@@ -394,7 +349,11 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     done = threading.Event()
     safety = {"stops": 0, "reason": ""}
     limits = {"robot": RobotConfig()}  # the mission's robot limits once it is resolved
-    zero = rt.encode_twist(0.0, 0.0)
+
+    def twist(v: float, w: float) -> bytes:
+        if cfg.stamped:
+            return rt.encode_twist_stamped(v, w, robot_in.robot_now_s(), frame_id=cfg.base_frame)
+        return rt.encode_twist(v, w)
 
     def command_loop() -> None:
         period = 1.0 / cfg.cmd_rate_hz
@@ -408,28 +367,85 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
                                      pose_wall_s=robot_in.odom_wall_s, cfg=cfg, robot=limits["robot"])
             if done.is_set():
                 break
-            twist_pub.put(rt.encode_twist(v, w) if why == "following" else zero)
+            twist_pub.put(twist(v, w) if why == "following" else twist(0.0, 0.0))
             if why != safety["reason"]:
                 if why != "following" and running.is_set():
                     safety["stops"] += 1
                     node.log(f"zero Twist: {why}")
                 safety["reason"] = why
 
-    commander = threading.Thread(target=command_loop, name="bridge-cmd", daemon=True)
-    commander.start()
+    viz = RvizPublisher(node, cfg, rt, done)
+    threads = [threading.Thread(target=command_loop, name="bridge-cmd", daemon=True),
+               threading.Thread(target=viz.loop, name="bridge-rviz", daemon=True)]
+    for t in threads:
+        t.start()
+    kind = "TwistStamped" if cfg.stamped else "Twist"
+    node.log(f"ROS 2 {cfg.distro}: {kind} on {cfg.key(cfg.cmd_vel_topic)}, "
+             f"pose from {cfg.pose_source}; path, goal and areas on {cfg.key(cfg.path_topic)}, "
+             f"{cfg.key(cfg.goal_topic)}, {cfg.key(cfg.areas_topic)}")
     try:
         return _mission(args, node, stop, cfg, mission_table, map_file, robot_in, running, status_rx, safety,
                         limits)
     finally:
         done.set()
-        commander.join(timeout=2.0)
+        for t in threads:
+            t.join(timeout=2.0)
         running.clear()
         for _ in range(3):  # the zero Twist goes out before the session closes
-            twist_pub.put(zero)
+            twist_pub.put(twist(0.0, 0.0))
             time.sleep(0.02)
-        for s in subs:
-            s.undeclare()
+        viz.close()
+        for sub in subs:
+            sub.undeclare()
         twist_pub.undeclare()
+
+
+class RvizPublisher:
+    """The planner's path and goal and perception's dynamic areas, back to ROS for RViz (CDR)."""
+
+    def __init__(self, node: Node, cfg: BridgeConfig, rt: RosTypes, done: threading.Event) -> None:
+        keys = node.keys
+        self.cfg, self.rt, self.done = cfg, rt, done
+        self.inputs = (node.latest(keys.path, m.Path), node.latest(keys.goal, m.Goal),
+                       node.latest(keys.dynamic_areas, m.DynamicAreas))
+        session = node.session
+        self.pubs = tuple(session.declare_publisher(cfg.key(t))
+                          for t in (cfg.path_topic, cfg.goal_topic, cfg.areas_topic))
+        self.log = node.log
+        self.sent = [0, 0, 0]
+
+    def encode(self, msg: m.Message) -> bytes | None:
+        cfg, rt = self.cfg, self.rt
+        if isinstance(msg, m.Path):
+            return rt.encode_path(msg.points_xy, msg.stamp_s, frame_id=cfg.map_frame)
+        if isinstance(msg, m.Goal):
+            if not msg.has_goal:
+                return None
+            return rt.encode_pose_stamped(Pose2D(msg.x_m, msg.y_m, 0.0), msg.stamp_s, frame_id=cfg.map_frame)
+        return rt.encode_area_markers(list(msg.polygons), msg.dense, msg.stamp_s, frame_id=cfg.map_frame)
+
+    def loop(self) -> None:
+        while not self.done.is_set():
+            busy = False
+            for i, (rx, pub) in enumerate(zip(self.inputs, self.pubs, strict=True)):
+                msg = rx.take(timeout_s=0.0)
+                if msg is None:
+                    continue
+                busy = True
+                try:
+                    data = self.encode(msg)
+                except CdrError as exc:
+                    self.log(f"cannot publish {type(msg).__name__} to ROS: {exc}")
+                    continue
+                if data is not None:
+                    pub.put(data)
+                    self.sent[i] += 1
+            if not busy:
+                self.done.wait(0.02)  # the viz rate limit (50 Hz at most), not a synchronisation
+
+    def close(self) -> None:
+        for pub in self.pubs:
+            pub.undeclare()
 
 
 def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission_table: dict,
@@ -454,8 +470,20 @@ def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission
     if first is None:
         if stop.is_set():
             return 0
+        if cfg.pose_source == "tf":
+            raise UserInputError(
+                f"no {cfg.map_frame} -> {cfg.odom_frame} -> {cfg.base_frame} transforms on "
+                f"{cfg.key(cfg.tf_topic)} within {args.startup_timeout:.0f} s"
+            )
         topic = cfg.amcl_topic if cfg.pose_source == "amcl_pose" else cfg.odom_topic
         raise UserInputError(f"no robot pose on {cfg.key(topic)} within {args.startup_timeout:.0f} s")
+    mount, mount_from = cfg.mount, "the options (--laser-x/-y/-yaw)"
+    if cfg.laser_from_tf:
+        found = robot_in.wait_laser_mount(TF_STATIC_WAIT_S, stop)
+        if found is not None:
+            mount, frame = found
+            mount_from = f"/tf_static ({cfg.base_frame} -> {frame})"
+    node.log(f"laser mount ({mount.x_m:.3f}, {mount.y_m:.3f}, {mount.yaw_rad:.3f}) from {mount_from}")
     resolved = _mission_config(args, mission_table, map_file or f"ros:{cfg.key(cfg.map_topic)}", first.pose)
     setup = setup_from_grid(resolved, grid)  # raises when the robot's pose is not in the free space
     limits["robot"] = resolved.robot
@@ -498,6 +526,7 @@ def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission
         scan = robot_in.take_scan(0.1)
         if scan is None:
             continue
+        scan = dataclasses.replace(scan, mount=mount)
         st = robot_in.state_at(scan.stamp_s)
         if st is None:
             continue
@@ -533,6 +562,8 @@ def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission
         "steps": k,
         "target_cells": setup.target_count,
         "safety_stops": safety["stops"],
+        "laser_mount": [round(mount.x_m, 4), round(mount.y_m, 4), round(mount.yaw_rad, 4)],
+        "pose_source": cfg.pose_source,
         "rejected_payloads": {key: e.rejected for key, e in node.counter.snapshot().items() if e.rejected},
     }
     args.out.mkdir(parents=True, exist_ok=True)
