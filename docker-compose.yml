@@ -1,24 +1,39 @@
 # The full mada stack: a Zenoh router and the four services, one image for all of them.
-#   docker compose up                      # simulated mission; recordings in ./recordings/<mission_id>/
-#   MADA_MAP=large MADA_SEED=3 docker compose up
-# Each service writes recordings/<mission_id>/<service>.rrd; `rerun recordings/<id>/*.rrd` merges them.
-# A real ROS 2 robot (zenoh-bridge-ros2dds connected to the router; see docs/hardware.md), without
-# the simulator:
-#   MADA_REALTIME=1 docker compose --profile hardware up router perception planner follower bridge
+#   make secrets                                     # once: the router's users and each service's credentials
+#   docker compose up --exit-code-from simulator     # one simulated mission; the stack stops with it
+#   MADA_MAP=large MADA_SEED=3 MADA_MAX_TIME=120 docker compose up --exit-code-from simulator
+# Outputs: ./out/compose/summary.json (+ trajectory.csv), ./recordings/<mission_id>/<service>.rrd
+# (`rerun recordings/<id>/*.rrd` merges them), owned by the host user who ran `make secrets`.
+#
+# Missions: every `docker compose up` runs a NEW mission. Docker restarts a crashed service
+# (restart: on-failure), which resumes its mission from ./out/state/<mission_id>/; a simulator
+# killed mid-mission is resumed by its restart as well (./out/state/current-mission.json says the
+# mission is still running). To resume a mission stopped with Ctrl-C: MADA_RESUME=1 docker compose up;
+# to run or resume a given one: MADA_MISSION_ID=<id> docker compose up.
+# Without --exit-code-from the four services still stop at the end of the mission; only the router
+# stays up (Ctrl-C or `docker compose down`).
+#
+# Who owns what: the services start as root only in their entrypoint (services/container.py), which
+# runs the command as the uid:gid owning the mounted secret, i.e. the host user who ran
+# `make secrets` (any uid, root included), and hands the bind-mounted output folders to that user.
+# Secrets stay 0600 on the host; outputs are the host user's.
+#
+# A real ROS 2 robot (zenoh-bridge-ros2dds connected to this router; docs/hardware.md): the bridge
+# replaces the simulator and brings up the real-time planning services it depends on:
+#   docker compose --profile hardware up bridge
 # The router authenticates every session (user/password) and enforces config/router-acl.json5; the
-# credentials are docker secrets in ./secrets/ (not committed; config/README.md says how to make them).
-# Crash and restart: every service keeps its state in ./out/state/<mission_id>/ and docker restarts a
-# crashed one, which resumes where it stopped. The mission id is fixed (MADA_MISSION_ID, default
-# compose-1) so that a restarted simulator finds its state: give each new mission a new id, e.g.
-#   MADA_MISSION_ID=run-2 docker compose up
+# credentials are docker secrets in ./secrets/ (not committed; `make secrets`, config/README.md).
 name: mada
 
 x-service: &service
-  build: .
+  build:
+    context: .
+    args:
+      BASE_IMAGE: ${MADA_BASE_IMAGE:-python:3.11-slim}
   image: mada:0.1.0
   depends_on:
     router:
-      condition: service_started
+      condition: service_healthy
   environment: &env
     MADA_ROBOT: ${MADA_ROBOT:-robot}
     MADA_CONNECT: tcp/router:7447
@@ -27,16 +42,27 @@ x-service: &service
     MADA_RECORDINGS: /recordings
     MADA_REALTIME: ${MADA_REALTIME:-0}
     MADA_STATE_DIR: /state  # step log + snapshots: a service restarted after a crash resumes
+    MADA_WRITABLE: /recordings:/state  # folders the entrypoint gives to the host user
+    MADA_HEARTBEAT: /tmp/mada-heartbeat  # rewritten every 2 s while announced and connected
   volumes:
     - ./recordings:/recordings
     - ./out/state:/state
   restart: on-failure
   healthcheck: &health
-    test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "planner"]
-    interval: 10s
-    timeout: 8s
+    # reads the heartbeat file (no zenoh session per probe)
+    test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+           "planner"]
+    interval: 15s
+    timeout: 5s
     retries: 3
-    start_period: 30s
+    start_period: 60s
+
+x-realtime: &realtime
+  <<: *service
+  profiles: ["hardware"]
+  environment:
+    <<: *env
+    MADA_REALTIME: "1"  # a real robot: every planning service works on the newest data
 
 services:
   router:
@@ -48,6 +74,14 @@ services:
       - zenoh_users  # /run/secrets/zenoh_users: the user:password dictionary
     ports:
       - "7447:7447"
+    healthcheck:
+      # a TCP connect to the listening port, no zenoh session: busybox nc in the official
+      # (Alpine) image, Python in the offline stand-in (docs/docker.md)
+      test: ["CMD-SHELL", "nc -z 127.0.0.1 7447 2>/dev/null || python -c \"import socket; socket.create_connection(('127.0.0.1', 7447), 2).close()\""]
+      interval: 5s
+      timeout: 3s
+      retries: 5
+      start_period: 30s
 
   perception:
     <<: *service
@@ -57,7 +91,8 @@ services:
         target: zenoh_client.json5
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "perception"]
+      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+             "perception"]
 
   planner:
     <<: *service
@@ -65,9 +100,6 @@ services:
     secrets:
       - source: zenoh_planner
         target: zenoh_client.json5
-    healthcheck:
-      <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "planner"]
 
   follower:
     <<: *service
@@ -77,11 +109,17 @@ services:
         target: zenoh_client.json5
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "follower"]
+      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+             "follower"]
 
   simulator:
     <<: *service
     restart: on-failure  # a crashed simulator resumes the same mission from /state
+    environment:
+      <<: *env
+      MADA_WRITABLE: /recordings:/state:/out
+      MADA_MISSION_ID: ${MADA_MISSION_ID:-}  # empty: a new mission (or the one a crash interrupted)
+      MADA_RESUME: ${MADA_RESUME:-0}  # 1: resume the last mission, also one stopped by Ctrl-C
     secrets:
       - source: zenoh_simulator
         target: zenoh_client.json5
@@ -97,8 +135,8 @@ services:
       - ${MADA_SEED:-0}
       - --strategy
       - ${MADA_STRATEGY:-mada}
-      - --mission-id
-      - ${MADA_MISSION_ID:-compose-1}  # a restart needs the same id; use a new one per mission
+      - --max-time
+      - ${MADA_MAX_TIME:-600}
       - --out
       - /out
     volumes:
@@ -107,30 +145,72 @@ services:
       - ./out/compose:/out
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "simulator"]
+      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+             "simulator"]
+
+  # ---- hardware profile: `docker compose --profile hardware up bridge` ------------------------
+  perception-rt:
+    <<: *realtime
+    command: ["mada-perception"]
+    secrets:
+      - source: zenoh_perception
+        target: zenoh_client.json5
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+             "perception"]
+
+  planner-rt:
+    <<: *realtime
+    command: ["mada-planner"]
+    secrets:
+      - source: zenoh_planner
+        target: zenoh_client.json5
+
+  follower-rt:
+    <<: *realtime
+    command: ["mada-follower"]
+    secrets:
+      - source: zenoh_follower
+        target: zenoh_client.json5
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+             "follower"]
 
   bridge:
-    <<: *service
-    profiles: ["hardware"]
-    restart: "no"
+    <<: *realtime
+    restart: "no"  # never restart towards a real robot on its own
+    depends_on:
+      router:
+        condition: service_healthy
+      perception-rt:
+        condition: service_started
+      planner-rt:
+        condition: service_started
+      follower-rt:
+        condition: service_started
     environment:
       <<: *env
       MADA_REALTIME: "1"
+      MADA_WRITABLE: /recordings:/state:/out
     secrets:
       - source: zenoh_bridge
         target: zenoh_client.json5
     command:
       - mada-bridge
       - --map
-      - ${MADA_ROBOT_MAP:-topic}
+      - ${MADA_ROBOT_MAP:-topic}  # or /maps/hall.yaml: a map_server file in MADA_MAPS_DIR
       - --ros-prefix
       - ${MADA_ROS_PREFIX:-/}
       - --pose-source
-      - ${MADA_POSE_SOURCE:-odom}
+      - ${MADA_POSE_SOURCE:-odom}  # odom | amcl_pose | tf
       - --distro
-      - ${MADA_ROS_DISTRO:-humble}
+      - ${MADA_ROS_DISTRO:-humble}  # jazzy: TwistStamped on cmd_vel
+      - --cmd-vel-type
+      - ${MADA_CMD_VEL_TYPE:-auto}  # auto (the distro's) | twist | twist_stamped
       - --laser-x
-      - ${MADA_LASER_X:-0.0}
+      - ${MADA_LASER_X:-0.0}  # used only when /tf_static has no base_link -> laser transform
       - --laser-y
       - ${MADA_LASER_Y:-0.0}
       - --laser-yaw
@@ -139,17 +219,21 @@ services:
       - ${MADA_VISIBILITY:-5.0}
       - --strategy
       - ${MADA_STRATEGY:-mada}
+      - --max-time
+      - ${MADA_MAX_TIME:-600}
       - --out
       - /out
     volumes:
       - ./recordings:/recordings
+      - ./out/state:/state
       - ./out/hardware:/out
-      - ./maps:/maps:ro
+      - ${MADA_MAPS_DIR:-./config/maps}:/maps:ro
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--timeout", "3", "bridge"]
+      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+             "bridge"]
 
-# Zenoh credentials (never committed): see config/README.md.
+# Zenoh credentials (never committed): `make secrets`, config/README.md.
 secrets:
   zenoh_users:
     file: ./secrets/zenoh_users.txt

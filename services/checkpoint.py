@@ -363,3 +363,74 @@ def resume(store: StateStore | None, fresh: Any, log: Callable[[str], None]) -> 
         f"{len(found.records)} logged steps replayed in {time.perf_counter() - t0:.2f} s)"
     )
     return state, found
+
+
+# -- which mission: new, or the one a crash interrupted --------------------------------------
+MARKER = "current-mission.json"  # DIR/current-mission.json: the mission owner's last mission
+
+
+@dataclass(frozen=True)
+class MissionChoice:
+    mission_id: str
+    why: str  # one line for the log
+
+
+def read_marker(state_dir: Path) -> dict | None:
+    """``{"mission_id", "state": "running" | "ended", "end_reason"}`` or None."""
+    import json
+
+    try:
+        data = json.loads((Path(state_dir) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("mission_id"), str):
+        return None
+    return data
+
+
+def write_marker(state_dir: Path, mission_id: str, state: str, end_reason: str | None = None) -> None:
+    """Record the mission owner's mission (atomically: a kill mid-write leaves the previous one)."""
+    import json
+
+    folder = Path(state_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / (MARKER + ".tmp")
+    tmp.write_text(json.dumps({"mission_id": mission_id, "state": state, "end_reason": end_reason}) + "\n")
+    os.replace(tmp, folder / MARKER)
+
+
+def choose_mission(state_dir: Path | None, requested: str | None, *, resume: bool,
+                   new_id: Callable[[], str]) -> MissionChoice:
+    """The mission the owner (simulator) runs now.
+
+    - ``requested`` (``--mission-id``): that one, resumed if its state exists; refused when the
+      marker says it already ended (running it again would only replay it);
+    - else, without ``resume``: the marker's mission if it is still ``running`` (the owner died
+      without ending it: a crash, so docker's restart resumes it), otherwise a new mission;
+    - else (``--resume``, ``MADA_RESUME=1``): the marker's mission if it is running or was
+      ``stopped`` (Ctrl-C, ``docker compose stop``); an error when it ended otherwise or when
+      there is none.
+    """
+    marker = read_marker(state_dir) if state_dir is not None else None
+    if requested:
+        if marker is not None and marker["mission_id"] == requested and marker.get("state") == "ended" \
+                and marker.get("end_reason") != "stopped":
+            raise UserInputError(
+                f"mission {requested} already ended ({marker.get('end_reason')}); give a new --mission-id "
+                "(or none: a new mission)"
+            )
+        return MissionChoice(requested, f"mission {requested} (--mission-id)")
+    if resume:
+        if state_dir is None:
+            raise UserInputError("--resume needs --state-dir (MADA_STATE_DIR)")
+        if marker is None:
+            raise UserInputError(f"--resume: no mission to resume in {state_dir}")
+        mid, state, why = marker["mission_id"], marker.get("state"), marker.get("end_reason")
+        if state == "ended" and why != "stopped":
+            raise UserInputError(f"--resume: the last mission {mid} ended ({why}); nothing to resume")
+        return MissionChoice(mid, f"mission {mid} resumed on request (it was {why or state})")
+    if marker is not None and marker.get("state") == "running":
+        mid = marker["mission_id"]
+        return MissionChoice(mid, f"mission {mid} resumed: its simulator stopped without ending it")
+    mid = new_id()
+    return MissionChoice(mid, f"new mission {mid}")

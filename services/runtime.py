@@ -397,6 +397,7 @@ class Node:
         self._fanouts: dict[tuple, list[Callable[[Any], None]]] = {}  # (key, type, history) -> sinks
         self._closing = threading.Event()
         self._lock = threading.Lock()
+        self._announced = False
 
     # -- lifecycle -------------------------------------------------------------
     def __enter__(self) -> "Node":
@@ -422,6 +423,20 @@ class Node:
         """Declare the liveliness token. A service created with ``announce=False`` calls this once
         its subscribers are declared, so "alive" also means "ready to receive"."""
         self._track(self.session.liveliness().declare_token(self.token_key))
+        self._announced = True
+
+    def healthy(self) -> bool:
+        """Open, announced, and connected to a router (client) or to a router or peer (peer)."""
+        session = self._session
+        if session is None or not self._announced or self._closing.is_set():
+            return False
+        try:
+            info = session.info
+            if list(info.routers_zid()):
+                return True
+            return self.zcfg.mode != "client" and bool(list(info.peers_zid()))
+        except Exception:  # the session is closing
+            return False
 
     def close(self) -> None:
         """Undeclare every subscriber, queryable, publisher and the token; close the session."""

@@ -2,7 +2,8 @@
 
 Options can also come from environment variables (for docker compose): ``MADA_ROBOT``,
 ``MADA_ZENOH_MODE``, ``MADA_LISTEN``, ``MADA_CONNECT`` (comma-separated endpoints),
-``MADA_ZENOH_CONFIG``, ``MADA_RECORDINGS``, ``MADA_VIEWER``, ``MADA_STATE_DIR``.
+``MADA_ZENOH_CONFIG``, ``MADA_RECORDINGS``, ``MADA_VIEWER``, ``MADA_STATE_DIR``; ``MADA_HEARTBEAT`` (a
+file rewritten every 2 s while the service is announced and connected, for the healthcheck).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import argparse
 import os
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -252,6 +254,33 @@ def refuse_step(node: Node, inputs, key: str, k: int, why: str) -> None:
     return open_recording(mission_id, service=name, out_dir=out_dir, connect=args.viewer)
 
 
+HEARTBEAT_ENV = "MADA_HEARTBEAT"  # file a service rewrites every HEARTBEAT_PERIOD_S while healthy
+HEARTBEAT_PERIOD_S = 2.0
+
+
+def _start_heartbeat(node: Node, path: str) -> threading.Event | None:
+    """With ``MADA_HEARTBEAT=FILE``: a thread writes "<service> <unix time>" to FILE every 2 s while
+    the node is announced and connected (``Node.healthy``): the container healthcheck reads the
+    file (``python -m services.health --heartbeat FILE``) instead of opening a zenoh session."""
+    if not path:
+        return None
+    done = threading.Event()
+    target = Path(path)
+
+    def beat() -> None:
+        while not done.wait(HEARTBEAT_PERIOD_S):
+            if node.healthy():
+                try:
+                    tmp = target.with_name(target.name + ".tmp")
+                    tmp.write_text(f"{node.name} {time.time():.3f}\n")
+                    os.replace(tmp, target)
+                except OSError:
+                    pass  # a full or read-only /tmp: the healthcheck reports it (stale file)
+
+    threading.Thread(target=beat, name="heartbeat", daemon=True).start()
+    return done
+
+
 def service_main(
     name: str,
     argv: Sequence[str] | None,
@@ -270,7 +299,12 @@ def service_main(
     restore = install_signal_handlers(stop)
     try:
         with Node(name, Keys(args.robot), zenoh_config_from_args(args), announce=False) as node:
-            return run(args, node, stop)
+            beat = _start_heartbeat(node, os.environ.get(HEARTBEAT_ENV, ""))
+            try:
+                return run(args, node, stop)
+            finally:
+                if beat is not None:
+                    beat.set()
     except UserInputError as exc:
         sys.stderr.write(f"mada-{name}: error: {exc}\n")
         return EXIT_USAGE

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import importlib
 import importlib.metadata
+import json
+import os
 import re
 import shlex
 import subprocess
@@ -92,7 +94,15 @@ def test_every_script_target_imports(scripts):
         assert callable(getattr(importlib.import_module(module), func)), target
 
 
-def test_healthchecks_ask_services_health_for_their_own_service(compose):
+def _service_of(svc: dict) -> str:
+    """The mada service a compose service runs: `mada-planner` -> planner."""
+    command = svc["command"]
+    argv = shlex.split(command) if isinstance(command, str) else [str(a) for a in command]
+    return argv[0].removeprefix("mada-")
+
+
+def test_healthchecks_read_their_own_service_heartbeat(compose):
+    """Cheap probes: the heartbeat file the service writes (MADA_HEARTBEAT), no zenoh session."""
     health = importlib.import_module("services.health")
     assert callable(health.main)
     for name, svc in _mada_services(compose).items():
@@ -101,9 +111,32 @@ def test_healthchecks_ask_services_health_for_their_own_service(compose):
         test = [str(a) for a in check["test"]]
         assert test[0] in ("CMD", "CMD-SHELL"), test
         assert "services.health" in test and test[test.index("services.health") - 1] == "-m", test
-        assert test[-1] == name, f"{name}: the healthcheck asks for {test[-1]!r}"
-        if "--timeout" in test:  # the token wait must end before docker gives up on the check
-            assert float(test[test.index("--timeout") + 1]) < _seconds(check["timeout"]), test
+        assert test[-1] == _service_of(svc), f"{name}: the healthcheck asks for {test[-1]!r}"
+        assert "--heartbeat" in test, f"{name}: the healthcheck would open a zenoh session per probe"
+        assert test[test.index("--heartbeat") + 1] == svc["environment"]["MADA_HEARTBEAT"], name
+        max_age = float(test[test.index("--max-age") + 1])
+        assert max_age >= 3 * 2.0, f"{name}: --max-age {max_age} is within a few heartbeats (every 2 s)"
+
+
+def test_the_router_healthcheck_is_a_tcp_connect_and_services_wait_for_it(compose):
+    router = compose["services"]["router"]
+    test = " ".join(str(a) for a in router["healthcheck"]["test"])
+    assert "7447" in test and "zenoh" not in test, test  # a connect to the port, no session
+    for name, svc in _mada_services(compose).items():
+        assert svc["depends_on"]["router"]["condition"] == "service_healthy", name
+
+
+def test_the_heartbeat_check(tmp_path):
+    from services.health import heartbeat_ok
+
+    beat = tmp_path / "beat"
+    assert not heartbeat_ok(beat, "planner", 10.0)[0]  # no file yet
+    beat.write_text("planner 1000.0\n")
+    assert heartbeat_ok(beat, "planner", 10.0, now_s=1005.0)[0]
+    assert not heartbeat_ok(beat, "planner", 10.0, now_s=1011.0)[0]  # stale
+    assert not heartbeat_ok(beat, "perception", 10.0, now_s=1005.0)[0]  # someone else's
+    beat.write_text("garbage")
+    assert not heartbeat_ok(beat, "planner", 10.0)[0]
 
 
 def test_router_image_is_the_installed_zenoh(compose):
@@ -133,9 +166,10 @@ def test_every_json5_config_loads_in_zenoh():
 
 def test_every_variable_has_a_default():
     """`docker compose up` with an empty environment must work: each ${VAR} carries a :-default."""
-    refs = ENV_REF.findall(COMPOSE.read_text())
+    text = COMPOSE.read_text()
+    refs = ENV_REF.findall(text)
     assert refs
-    bare = [name for name, default in refs if not default]
+    bare = [mt.group(1) for mt in ENV_REF.finditer(text) if ":-" not in mt.group(0)]
     assert not bare, bare
 
 
@@ -155,6 +189,55 @@ def test_simulator_command_parses_with_its_own_options(compose, monkeypatch):
     assert args.map == "small" and args.seed == 0 and args.obstacles == 10 and args.strategy == "mada"
     assert args.connect == ["tcp/router:7447"] and str(args.recordings) == "/recordings"
     assert mission_config_from_args(args).obstacle_speed == "slow"
+    assert args.mission_id is None and not args.resume  # each `docker compose up` is a new mission
+    assert str(args.state_dir) == "/state"
+
+
+def test_bridge_command_parses_and_runs_the_planning_services_in_real_time(compose, monkeypatch):
+    from services.bridge.service import bridge_config, configure
+    from services.service_base import ServiceParser, add_service_options
+
+    services = compose["services"]
+    bridge = services["bridge"]
+    assert bridge["profiles"] == ["hardware"]
+    for name in bridge["depends_on"]:
+        if name != "router":
+            dep = services[name]
+            assert dep["profiles"] == ["hardware"] and dep["environment"]["MADA_REALTIME"] == "1", name
+    assert {_service_of(services[n]) for n in bridge["depends_on"] if n != "router"} == {
+        "perception", "planner", "follower"}
+    for key, value in bridge["environment"].items():
+        monkeypatch.setenv(key, _with_defaults(value))
+    parser = ServiceParser(prog="mada-bridge")
+    add_service_options(parser)
+    configure(parser)
+    args = parser.parse_args([_with_defaults(a) for a in bridge["command"]][1:])
+    cfg, _, map_file = bridge_config(args)
+    assert args.realtime and map_file is None and cfg.ros_prefix == "" and cfg.laser_from_tf
+    maps = [_with_defaults(v).split(":") for v in bridge["volumes"] if str(v).endswith(":/maps:ro")]
+    assert maps and (REPO_ROOT / maps[0][0]).is_dir()  # a folder of the clone: no ./maps needed
+
+
+def test_the_services_run_as_the_owner_of_their_secret(compose):
+    """The image's entrypoint (services/container.py) and the folders it hands to the host user."""
+    text = DOCKERFILE.read_text()
+    assert 'ENTRYPOINT ["python", "-m", "services.container"]' in text
+    for name, svc in _mada_services(compose).items():
+        env = svc["environment"]
+        writable = set(env["MADA_WRITABLE"].split(":"))
+        mounted = {str(v).split(":")[1] for v in svc["volumes"] if not str(v).endswith(":ro")}
+        assert mounted <= writable, (name, mounted, writable)
+        assert env["MADA_ZENOH_CONFIG"] == "/run/secrets/zenoh_client.json5", name
+
+
+def test_dockerfile_installs_the_dependencies_before_the_sources():
+    text = DOCKERFILE.read_text().splitlines()
+    lines = [ln.split() for ln in text if ln.strip() and not ln.startswith("#")]
+    assert lines[0][:2] == ["ARG", "BASE_IMAGE=python:3.11-slim"] and lines[1] == ["FROM", "${BASE_IMAGE}"]
+    copies = [i for i, w in enumerate(lines) if w[0] == "COPY"]
+    runs = [i for i, w in enumerate(lines) if w[0] == "RUN"]
+    assert lines[copies[0]][1:3] == ["pyproject.toml", "constraints.txt"]
+    assert runs[0] < copies[1], "the dependency layer must come before the sources are copied"
 
 
 def test_dockerfile_copies_only_files_that_exist():
@@ -165,3 +248,72 @@ def test_dockerfile_copies_only_files_that_exist():
             sources = [w for w in words[1:-1] if not w.startswith("--")]
             missing += [src for src in sources if not (REPO_ROOT / src).exists()]
     assert not missing, f"Dockerfile COPY of files not in the repo: {missing}"
+
+
+# -- the image's entrypoint and the mission choice, without Docker --------------------------------
+def test_the_entrypoint_takes_the_secret_owner_and_hands_over_the_folders(tmp_path):
+    from services.container import prepare_dirs, run_as
+
+    secret = tmp_path / "zenoh_client.json5"
+    secret.write_text("{}")
+    secret.chmod(0o600)
+    who = run_as({"MADA_RUN_AS_OWNER_OF": str(secret)})
+    assert (who.uid, who.gid) == (secret.stat().st_uid, secret.stat().st_gid)
+    assert prepare_dirs([tmp_path / "new" / "state"], who) == []  # created, already theirs
+    if os.geteuid() != 0:
+        pytest.skip("the hand-over of a folder to another uid needs root")
+    os.chown(secret, 1234, 1234)
+    other = run_as({"MADA_RUN_AS_OWNER_OF": str(secret)})
+    assert (other.uid, other.gid) == (1234, 1234)
+    docker_made = tmp_path / "recordings"
+    docker_made.mkdir()
+    (docker_made / "inside").mkdir()
+    assert prepare_dirs([docker_made], other)
+    assert docker_made.stat().st_uid == 1234 and (docker_made / "inside").stat().st_uid == 0  # not recursive
+    env = dict(os.environ, MADA_RUN_AS_OWNER_OF=str(secret), MADA_WRITABLE=str(tmp_path / "out"))
+    argv = [sys.executable, "-m", "services.container", "sh", "-c", "id -u; id -g; echo $HOME"]
+    proc = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=REPO_ROOT, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["1234", "1234", "/tmp"], proc.stdout  # no passwd entry: HOME=/tmp
+    assert (tmp_path / "out").stat().st_uid == 1234
+    assert "running sh as uid 1234:1234, the owner of" in proc.stderr
+
+
+def test_each_start_is_a_new_mission_unless_one_was_interrupted_or_resume_is_asked(tmp_path):
+    from common.errors import UserInputError
+    from services.checkpoint import choose_mission, read_marker, write_marker
+
+    ids = iter(f"m{i}" for i in range(10))
+
+    def choose(requested=None, resume=False):
+        return choose_mission(tmp_path, requested, resume=resume, new_id=lambda: next(ids)).mission_id
+
+    assert choose() == "m0"  # nothing there: new
+    with pytest.raises(UserInputError, match="no mission to resume"):
+        choose(resume=True)
+    write_marker(tmp_path, "m0", "running")
+    assert choose() == "m0"  # the simulator died mid-mission: its restart resumes it
+    write_marker(tmp_path, "m0", "ended", "complete")
+    assert choose() == "m1"  # the next `docker compose up`: a new mission
+    with pytest.raises(UserInputError, match="ended"):
+        choose(resume=True)
+    with pytest.raises(UserInputError, match="already ended"):
+        choose("m0")  # an ended mission is not replayed
+    write_marker(tmp_path, "s1", "ended", "stopped")  # Ctrl-C
+    assert choose() == "m2"
+    assert choose(resume=True) == "s1"  # MADA_RESUME=1
+    assert choose("given") == "given"
+    assert read_marker(tmp_path) == {"mission_id": "s1", "state": "ended", "end_reason": "stopped"}
+    assert choose_mission(None, None, resume=False, new_id=lambda: "x").mission_id == "x"  # no state dir
+
+
+def test_the_robot_bridge_template_is_a_loadable_zenoh_config(tmp_path):
+    zenoh = pytest.importorskip("zenoh")
+    text = (REPO_ROOT / "config" / "ros2dds-bridge.json5.in").read_text()
+    assert "@ENDPOINT@" in text and "@PASSWORD@" in text
+    conf = tmp_path / "ros2dds.json5"
+    conf.write_text(text.replace("@ENDPOINT@", "tcp/10.0.0.2:7447").replace("@PASSWORD@", "pw"))
+    loaded = zenoh.Config.from_file(str(conf))
+    assert json.loads(loaded.get_json("transport/auth/usrpwd/user")) == "ros2dds"
+    assert json.loads(loaded.get_json("connect/endpoints")) == ["tcp/10.0.0.2:7447"]
+    assert "/cmd_vel" in json.loads(loaded.get_json("plugins/ros2dds/allow/subscribers"))

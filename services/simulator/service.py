@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import threading
 import time
 import uuid
@@ -26,7 +27,15 @@ from common.errors import UserInputError
 from common.mission.setup import resolve_config, setup_from_grid
 from common.mission.sim_side import SimulationSide, StepPreview
 from common.mission.summary import build_summary
-from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
+from services.checkpoint import (
+    choose_mission,
+    open_store,
+    pack_messages,
+    resume,
+    resume_joiner,
+    unpack_messages,
+    write_marker,
+)
 from services.lockstep import StepJoiner
 from services.runtime import Node
 from services.service_base import add_state_options, last_step, map_msg, open_service_recording, service_main
@@ -41,7 +50,18 @@ def configure(p: argparse.ArgumentParser) -> None:
     from services.cli import add_mission_options
 
     add_mission_options(p)
-    p.add_argument("--mission-id", default=None, help="mission id shared by every process (default: random)")
+    p.add_argument(
+        "--mission-id",
+        default=os.environ.get("MADA_MISSION_ID") or None,
+        help="mission id shared by every process (default: a new one; env MADA_MISSION_ID)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        default=os.environ.get("MADA_RESUME", "") == "1",
+        help="with --state-dir: resume the last mission (also one stopped by Ctrl-C) instead of starting "
+        "a new one (env MADA_RESUME=1)",
+    )
     p.add_argument(
         "--out", type=Path, default=Path("out/up"), help="folder of summary.json and trajectory.csv"
     )
@@ -92,11 +112,15 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     keys = node.keys
     resolved, scenario = resolve_config(mission_config_from_args(args))
     setup = setup_from_grid(resolved, scenario.grid, scenario=scenario)
-    mission_id = args.mission_id or uuid.uuid4().hex[:12]
+    choice = choose_mission(args.state_dir, args.mission_id, resume=args.resume,
+                            new_id=lambda: uuid.uuid4().hex[:12])
+    mission_id = choice.mission_id
     store = open_store(args, mission_id, NAME, setup)
-    if store is not None and args.mission_id is None:
-        node.log(f"--state-dir without --mission-id: to resume, restart with --mission-id {mission_id}")
+    if store is not None:
+        node.log(f"{choice.why}; state in {args.state_dir / mission_id}")
     state, resumed = resume(store, SimulatorState(SimulationSide(setup)), node.log)
+    if args.state_dir is not None:  # a crash from here on leaves it "running": a restart resumes it
+        write_marker(args.state_dir, mission_id, "running")
     side = state.side
     cfg_msg = m.MissionConfigMsg(mission_id=mission_id, config_json=resolved.to_json())
     the_map = map_msg(scenario.grid)
@@ -181,6 +205,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         rec.flush()
     if store is not None:
         store.close()
+    if args.state_dir is not None:
+        write_marker(args.state_dir, mission_id, "ended", summary["end_reason"])
     node.log(
         f"mission {mission_id} ended: {summary['end_reason']}, monitored {summary['monitored_ratio']:.3f}"
     )
