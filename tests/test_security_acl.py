@@ -33,7 +33,9 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 ROUTER_ACL = REPO_ROOT / "config" / "router-acl.json5"
 USERS = {
     name: f"{name}-secret-{i}"
-    for i, name in enumerate(("simulator", "bridge", "perception", "planner", "follower", "operator"))
+    for i, name in enumerate(
+        ("simulator", "bridge", "perception", "planner", "follower", "operator", "ros2dds")
+    )
 }
 DEADLINE_S = 10.0
 
@@ -243,3 +245,39 @@ def _steps_until(queue, step: int, timeout_s: float = DEADLINE_S) -> set[int]:
     return seen | {int(msg.step) for msg in queue.drain()}
 
 
+
+
+def test_the_ros2dds_user_joins_gets_the_rviz_topics_and_may_not_forge_them(acl_router, tmp_path):
+    """zenoh-bridge-ros2dds authenticates as ros2dds (make secrets makes it): it joins, receives
+    what the mada bridge publishes for RViz, may not put on those keys itself; a wrong password
+    for it cannot join."""
+    endpoint, creds = acl_router
+    keys = Keys("acl")
+    wrong = _credentials(tmp_path / "wrong-ros.json5", "ros2dds", "not-the-password")
+    with pytest.raises(ConfigError, match="cannot open the zenoh session"):
+        _node("ros2dds", keys, endpoint, wrong).open()
+    with (
+        _node("bridge", keys, endpoint, creds / "bridge.json5") as bridge,
+        _node("ros2dds", keys, endpoint, creds / "ros2dds.json5", mode="client") as ros,
+    ):
+        assert list(ros.session.info.routers_zid())  # accepted by the router
+        got: list[bytes] = []
+        forged: list[bytes] = []
+        sub = ros.session.declare_subscriber("bot1/mada_path", lambda smp: got.append(smp.payload.to_bytes()))
+        mine = bridge.session.declare_subscriber("bot1/mada_goal",
+                                                 lambda smp: forged.append(smp.payload.to_bytes()))
+        put = bridge.session.declare_publisher("bot1/mada_path")
+        deadline = time.monotonic() + DEADLINE_S
+        while not got and time.monotonic() < deadline:  # until the subscription reached the router
+            put.put(b"path")
+            bridge.closing.wait(0.05)
+        assert got and got[0] == b"path"
+        ros.session.put("bot1/mada_goal", b"forged")  # denied: only the bridge publishes these
+        bridge.session.put("bot1/mada_goal", b"real")  # allowed, after it on the same router
+        deadline = time.monotonic() + DEADLINE_S
+        while b"real" not in forged and time.monotonic() < deadline:
+            bridge.closing.wait(0.05)
+        assert forged == [b"real"]
+        sub.undeclare()
+        mine.undeclare()
+        put.undeclare()
