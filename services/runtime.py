@@ -473,6 +473,10 @@ class Node:
         with self._log_lock:
             print(f"[{self.name}] {text}", file=stream, flush=True)
 
+    def reject(self, key: str, error: str) -> None:
+        """Count and log a refused message (a malformed payload, or one that breaks a mission rule)."""
+        self._reject(key, error)
+
     def _reject(self, key: str, error: str) -> None:
         n = self.counter.reject(key, error)
         if n <= _LOG_FIRST or n % _LOG_EVERY == 0:
@@ -488,10 +492,6 @@ class Node:
         return entity
 
     # -- publish / subscribe ---------------------------------------------------
-    def reject(self, key: str, error: str) -> None:
-        """Count and log a refused message (a malformed payload, or one that breaks a mission rule)."""
-        self._reject(key, error)
-
     def publisher(self, key: str, *, msg_type: type[M] | None = None, history: int = 0,
                   block: bool = False) -> Publisher[M]:
         """A publisher on ``key``.

@@ -91,14 +91,14 @@ def add_state_options(p: argparse.ArgumentParser) -> None:
         "where it stopped (see services/checkpoint.py)",
     )
     p.add_argument(
-        "--snapshot-s",
-    p.add_argument(
         "--state-key",
         type=Path,
         default=None,
         help="file of the key that signs the snapshots, outside the state folder (env MADA_STATE_KEY_FILE; "
         "default ~/.config/mada/state.key, created on first use)",
     )
+    p.add_argument(
+        "--snapshot-s",
         type=_non_negative_float,
         default=2.0,
         help="with --state-dir: snapshot the state once the steps since the last snapshot took this "
@@ -212,8 +212,6 @@ def serve_observed(node: Node, observed, lock, last: dict) -> None:
     node.queryable(node.keys.observed_snapshot, snapshot)
 
 
-def open_service_recording(
-    args: argparse.Namespace, mission_id: str, service: str, *, resumed_at: int | None = None
 def last_step(setup: MissionSetup) -> int:
     """The mission's last step: lockstep joiners refuse any step above it (common.message_rules)."""
     from common.message_rules import max_step
@@ -235,6 +233,8 @@ def refuse_step(node: Node, inputs, key: str, k: int, why: str) -> None:
     inputs.retract(k)
 
 
+def open_service_recording(
+    args: argparse.Namespace, mission_id: str, service: str, *, resumed_at: int | None = None
 ):
     """The service's Rerun recording (file or viewer), or None with --no-rrd.
 

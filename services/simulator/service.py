@@ -146,6 +146,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             },
             required=("cmd", "status"),
             early=("preview",),  # the follower's preview of the command: step k+1 is computed meanwhile
+            max_step=last_step(setup),
+            on_reject=node.reject,
         )
         if resumed is not None:
             resume_joiner(joiner, resumed.last_step)
@@ -170,8 +172,6 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
     wall0 = time.perf_counter()
     wall_before_s = 0.0  # wall time the mission ran in earlier processes
-            max_step=last_step(setup),
-            on_reject=node.reject,
     if resumed is None:
         state.started_unix_s = time.time()
     else:
