@@ -4,23 +4,41 @@ A lockstep service is a deterministic function of its inputs: its state after st
 from its state after step k-1 and the messages of step k. With ``--state-dir DIR`` each service
 keeps, in ``DIR/<mission_id>/``:
 
-- ``<service>.wal``, the step log: before it processes step k, the service appends everything
-  that enters its state at step k (the input messages, re-encoded with the wire codec, and any
-  restored ObservedSnapshot) as one record ``length, CRC-32, step, msgpack``. A kill in the
-  middle of an append leaves a short or corrupt last record: it is ignored and cut off on load.
-- ``<service>.snap``, a pickled snapshot of the service's whole state after some step j, written
-  to a temporary file and ``os.replace``d (a kill mid-write leaves the previous snapshot). It is
-  taken once the steps since the last one cost ``snapshot_s`` seconds of computation (which
-  bounds the replay on restart) or the log grew past ``snapshot_log_bytes``; the log then starts
-  again empty. What every process rebuilds from the mission configuration (the set-up: offline
-  plan, map, target) is not written but pickled as a reference (a persistent id) and bound to
-  the restarted process's own copy.
+- ``<service>.wal``, the step log (format 2): ``MADAWAL2``, then records ``length, CRC-32 of the
+  payload, step, CRC-32 of these 16 bytes`` + msgpack payload. The first record (step -1) is the
+  header (format, service, mission id, configuration fingerprint); after a snapshot of step j the
+  log starts again with the header and a base record (step -2, ``{"base_step": j}``) naming the
+  snapshot it continues. Before it processes step k, the service appends everything that enters its
+  state at step k (the input messages, re-encoded with the wire codec, and any restored
+  ObservedSnapshot). A kill in the middle of an append leaves a *torn* last record (fewer bytes
+  than its header, or a payload that runs past the end of the file): it is cut off on load. Any
+  other damage (a CRC that does not match a complete header or payload) is refused with one line,
+  never silently dropped.
+- ``<service>.snap``, a snapshot of the service's whole state after some step j (format 2):
+  ``MADASNP2``, a msgpack header (format, service, mission id, fingerprint, step), an HMAC-SHA256 of
+  everything else under the *state key*, and the pickled state. The key is kept outside the state
+  folder (``--state-key FILE`` / ``MADA_STATE_KEY_FILE``, default ``~/.config/mada/state.key``,
+  created with mode 0600 on first use), and the HMAC is checked before a single byte is unpickled:
+  a snapshot written by anyone without the key (e.g. a pickle with ``__reduce__`` dropped into the
+  state folder) is refused, not run. Written to a temporary file and ``os.replace``d (a kill
+  mid-write leaves the previous snapshot). It is taken once the steps since the last one cost
+  ``snapshot_s`` seconds of computation (which bounds the replay on restart) or the log grew past
+  ``snapshot_log_bytes``. What every process rebuilds from the mission configuration (the set-up:
+  offline plan, map, target) is not written but pickled as a reference (a persistent id) and bound
+  to the restarted process's own copy.
+
+Pickle stays (with the signature) because the snapshots hold whole stage objects (the planner's
+strategy, its FMM front, the tracker, the dynamic-area memory): a schema of every field of those
+is the larger change, and the signature already keeps code out of anything the service did not
+write itself.
 
 On start ``StateStore.load`` gives the snapshot and the steps logged after it; the service
 replays them through the same stage code (nothing published, nothing recorded) and goes on after
 the last one. The replayed state is the killed process's state bit for bit, so the step the
 simulator resends is answered with the same messages and the mission continues as if nothing
-had happened (``tests/test_restart.py`` compares with the uninterrupted in-process run).
+had happened (``tests/test_restart.py`` compares with the uninterrupted in-process run). A log
+that continues a snapshot that is missing (or older than the one it names), or a snapshot without
+its log, is refused with one line: the service never resumes on a state other than the one it had.
 
 Why a log and not a snapshot of every step: a snapshot of the planner on `small` is ~9 MB (its
 strategy keeps grids derived from the plan) and takes 5-25 ms to pickle; a step record is a few
@@ -35,6 +53,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
+import hmac
+import io
 import math
 import os
 import pickle
@@ -50,9 +70,14 @@ import msgpack
 from common import messages as m
 from common.errors import UserInputError
 
-FORMAT = 1
-_MAGIC = b"MADAWAL1"
-_REC = struct.Struct("<IIq")  # payload length, CRC-32 of the payload, step
+FORMAT = 2
+_MAGIC = b"MADAWAL2"
+_SNAP_MAGIC = b"MADASNP2"
+_REC = struct.Struct("<IIqI")  # payload length, CRC-32 of the payload, step, CRC-32 of the first 16 bytes
+_LEN = struct.Struct("<I")
+_BASE_STEP = -2  # the record naming the snapshot a log continues
+_KEY_BYTES = 32
+KEY_ENV = "MADA_STATE_KEY_FILE"
 _SCALARS = (int, float, str, bytes, bool, type(None))
 
 
@@ -63,6 +88,7 @@ class StateConfig:
     state_dir: Path
     snapshot_s: float = 2.0  # compute seconds of logged steps between snapshots (bounds the replay)
     snapshot_log_bytes: int = 64 * 2**20  # ... or this much log, bytes
+    key_file: Path | None = None  # the snapshots' signing key (outside state_dir); None: default_key_file()
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.snapshot_s) and self.snapshot_s >= 0):
@@ -82,6 +108,40 @@ class Resume:
     @property
     def last_step(self) -> int:
         return self.records[-1][0] if self.records else self.snapshot_step
+
+
+def default_key_file() -> Path:
+    """``$MADA_STATE_KEY_FILE``, else ``$XDG_CONFIG_HOME/mada/state.key`` (``~/.config/...``)."""
+    if os.environ.get(KEY_ENV):
+        return Path(os.environ[KEY_ENV])
+    base = Path(os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config")
+    return base / "mada" / "state.key"
+
+
+def load_key(key_file: Path, state_dir: Path) -> bytes:
+    """The state key (created, 32 random bytes, mode 0600, when missing); never inside ``state_dir``."""
+    key_file = Path(key_file)
+    try:
+        inside = key_file.resolve().is_relative_to(Path(state_dir).resolve())
+    except OSError:
+        inside = False
+    if inside:
+        raise UserInputError(f"the state key {key_file} must not lie inside the state folder {state_dir} "
+                             "(whoever can write the folder could then sign snapshots)")
+    try:
+        if not key_file.exists():
+            key_file.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(key_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            with os.fdopen(fd, "wb") as f:
+                f.write(os.urandom(_KEY_BYTES))
+        key = key_file.read_bytes()
+    except FileExistsError:  # another service created it at the same moment
+        key = key_file.read_bytes()
+    except OSError as exc:
+        raise UserInputError(f"cannot read or create the state key {key_file}: {_why(exc)}") from None
+    if len(key) < 16:
+        raise UserInputError(f"the state key {key_file} is too short ({len(key)} bytes, at least 16)")
+    return key
 
 
 def fingerprint(config_json: str) -> str:
@@ -174,6 +234,7 @@ class StateStore:
         self.folder = Path(cfg.state_dir) / mission_id
         self.wal_path = self.folder / f"{service}.wal"
         self.snap_path = self.folder / f"{service}.snap"
+        self._key = load_key(cfg.key_file if cfg.key_file is not None else default_key_file(), cfg.state_dir)
         self._header = {"format": FORMAT, "service": service, "mission_id": mission_id,
                         "fingerprint": fingerprint}
         self._static = dict(static)
@@ -192,8 +253,16 @@ class StateStore:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise UserInputError(f"cannot create the state folder {self.folder}: {_why(exc)}") from None
+        had_log = self.wal_path.exists()
         snap = self._load_snapshot()
-        records = self._open_log()
+        base, records = self._open_log()
+        if snap is not None and not had_log:
+            raise UserInputError(f"the step log {self.wal_path} is missing next to the snapshot "
+                                 f"{self.snap_path}; delete the folder {self.folder} to start afresh")
+        if base is not None and (snap is None or snap[1] < base):
+            what = "missing" if snap is None else f"older (step {snap[1]})"
+            raise UserInputError(f"the step log {self.wal_path} continues the snapshot of step {base}, "
+                                 f"which is {what}; delete the folder {self.folder} to start afresh")
         if snap is None and not records:
             return None
         state, snap_step = snap if snap is not None else (None, -1)
@@ -212,22 +281,44 @@ class StateStore:
         if not self.snap_path.exists():
             return None
         try:
-            with open(self.snap_path, "rb") as f:
-                blob = _Unpickler(f, self._static).load()
-        except Exception as exc:  # a snapshot of other code or a damaged file: one error line
+            data = self.snap_path.read_bytes()
+        except OSError as exc:
+            raise UserInputError(f"cannot read the snapshot {self.snap_path}: {_why(exc)}") from None
+        start = len(_SNAP_MAGIC) + _LEN.size
+        if len(data) < start or data[: len(_SNAP_MAGIC)] != _SNAP_MAGIC:
+            raise UserInputError(f"{self.snap_path} is not a mada snapshot of format {FORMAT}")
+        (n,) = _LEN.unpack_from(data, len(_SNAP_MAGIC))
+        mac_at = start + n
+        if len(data) < mac_at + hashlib.sha256().digest_size:
+            raise UserInputError(f"the snapshot {self.snap_path} is truncated")
+        mac_end = mac_at + hashlib.sha256().digest_size
+        signed = data[:mac_at] + data[mac_end:]
+        # the signature first: not one byte of a snapshot this key did not sign is unpickled
+        if not hmac.compare_digest(data[mac_at:mac_end], _mac(self._key, signed)):
+            raise UserInputError(
+                f"the snapshot {self.snap_path} is not signed with this machine's state key; refusing to "
+                "load it (it was damaged, or written by someone else); delete it to start afresh"
+            )
+        try:
+            header = msgpack.unpackb(data[start:mac_at], raw=False)
+        except Exception:
+            header = None
+        self._check_header(header.get("header") if isinstance(header, dict) else None, self.snap_path)
+        try:
+            state = _Unpickler(io.BytesIO(data[mac_end:]), self._static).load()
+        except Exception as exc:  # a snapshot of other code: one error line
             raise UserInputError(
                 f"cannot read the snapshot {self.snap_path} ({type(exc).__name__}: {exc}); "
                 "delete it to start afresh"
             ) from None
-        if not isinstance(blob, dict):
-            raise UserInputError(f"{self.snap_path} is not a mada snapshot")
-        self._check_header(blob.get("header"), self.snap_path)
-        return blob["state"], int(blob["step"])
+        return state, int(header["step"])
 
-    def _open_log(self) -> list[tuple[int, dict]]:
+    def _open_log(self) -> tuple[int | None, list[tuple[int, dict]]]:
+        """(the snapshot step the log continues or None, the step records); the log opened to append."""
         head = msgpack.packb(self._header, use_bin_type=True)
-        head_rec = _MAGIC + _REC.pack(len(head), zlib.crc32(head), -1) + head
+        head_rec = _MAGIC + _record(-1, head)
         records: list[tuple[int, dict]] = []
+        base: int | None = None
         good = 0
         if self.wal_path.exists():
             try:
@@ -235,21 +326,32 @@ class StateStore:
             except OSError as exc:
                 raise UserInputError(f"cannot read the step log {self.wal_path}: {_why(exc)}") from None
             if len(data) >= len(_MAGIC) and data[: len(_MAGIC)] != _MAGIC:
-                raise UserInputError(f"{self.wal_path} is not a mada step log")
-            pos, first = len(_MAGIC), True
+                raise UserInputError(f"{self.wal_path} is not a mada step log of format {FORMAT}")
+            pos, first, n_rec = len(_MAGIC), True, 0
             while pos + _REC.size <= len(data):
-                n, crc, step = _REC.unpack_from(data, pos)
+                n, crc, step, head_crc = _REC.unpack_from(data, pos)
+                if zlib.crc32(data[pos : pos + 16]) != head_crc:
+                    raise self._damaged(pos, n_rec, "a record header")
                 payload = data[pos + _REC.size : pos + _REC.size + n]
-                if len(payload) < n or zlib.crc32(payload) != crc:
+                if len(payload) < n:
                     break  # the append a kill interrupted: cut off below
+                if zlib.crc32(payload) != crc:
+                    raise self._damaged(pos, n_rec, "a record")
                 try:
                     rec = msgpack.unpackb(payload, raw=False)
                 except Exception:
-                    break
+                    raise self._damaged(pos, n_rec, "a record's msgpack") from None
                 pos += _REC.size + n
+                n_rec += 1
                 if first:
                     self._check_header(rec, self.wal_path)
                     first = False
+                elif step == _BASE_STEP:
+                    if not isinstance(rec, dict) or type(rec.get("base_step")) is not int:
+                        raise self._damaged(pos, n_rec, "the base record")
+                    base = rec["base_step"]
+                elif not isinstance(rec, dict):
+                    raise self._damaged(pos, n_rec, "a step record")
                 else:
                     records.append((int(step), rec))
                 good = pos
@@ -265,7 +367,14 @@ class StateStore:
             raise UserInputError(f"cannot write the step log {self.wal_path}: {_why(exc)}") from None
         self._head_len = len(head_rec)
         self._log_bytes = good - self._head_len
-        return records
+        return base, records
+
+    def _damaged(self, pos: int, n_rec: int, what: str) -> UserInputError:
+        return UserInputError(
+            f"the step log {self.wal_path} is damaged at byte {pos} ({what} after {n_rec} good ones does "
+            f"not match its CRC); refusing to resume on a shortened log: delete the folder {self.folder} "
+            "to start afresh"
+        )
 
     # -- running -----------------------------------------------------------------------------
     def log_step(self, step: int, record: Mapping[str, Any]) -> None:
@@ -274,7 +383,7 @@ class StateStore:
             raise RuntimeError("StateStore.load must be called before logging")
         payload = msgpack.packb(dict(record), use_bin_type=True)
         try:
-            _write_all(self._fd, _REC.pack(len(payload), zlib.crc32(payload), int(step)) + payload)
+            _write_all(self._fd, _record(int(step), payload))
         except OSError as exc:  # e.g. the disk is full: a restart could not resume, so stop here
             raise UserInputError(f"cannot append to the step log {self.wal_path}: {_why(exc)}") from None
         self._log_bytes += _REC.size + len(payload)
@@ -304,11 +413,19 @@ class StateStore:
     def snapshot(self, step: int, state: Any) -> None:
         """Write the state after ``step`` atomically, then empty the log."""
         tmp = self.snap_path.with_name(f"{self.snap_path.name}.tmp")
+        body = io.BytesIO()
+        _Pickler(body, self._ids).dump(state)
+        head = msgpack.packb({"header": self._header, "step": int(step)}, use_bin_type=True)
+        prefix = _SNAP_MAGIC + _LEN.pack(len(head)) + head
         with open(tmp, "wb") as f:
-            _Pickler(f, self._ids).dump({"header": self._header, "step": int(step), "state": state})
+            f.write(prefix)
+            f.write(_mac(self._key, prefix + body.getbuffer()))
+            f.write(body.getbuffer())
         os.replace(tmp, self.snap_path)  # a kill before this line leaves the previous snapshot
         if self._fd is not None:
             os.ftruncate(self._fd, self._head_len)  # records <= step are skipped on load anyway
+            base = msgpack.packb({"base_step": int(step)}, use_bin_type=True)
+            _write_all(self._fd, _record(_BASE_STEP, base))  # the log now continues this snapshot
         self._since_s = 0.0
         self._log_bytes = self._bytes_mark = 0
         self.snapshots += 1
@@ -318,6 +435,15 @@ class StateStore:
             with contextlib.suppress(OSError):
                 os.close(self._fd)
             self._fd = None
+
+
+def _record(step: int, payload: bytes) -> bytes:
+    head = struct.pack("<IIq", len(payload), zlib.crc32(payload), step)
+    return head + _LEN.pack(zlib.crc32(head)) + payload
+
+
+def _mac(key: bytes, data: bytes) -> bytes:
+    return hmac.new(key, data, hashlib.sha256).digest()
 
 
 def _why(exc: OSError) -> str:
@@ -335,7 +461,9 @@ def open_store(args: Any, mission_id: str, service: str, setup: Any) -> StateSto
     """The state store of a service from its options (None without ``--state-dir``)."""
     if getattr(args, "state_dir", None) is None:
         return None
-    cfg = StateConfig(Path(args.state_dir), snapshot_s=float(args.snapshot_s))
+    key_file = getattr(args, "state_key", None)
+    cfg = StateConfig(Path(args.state_dir), snapshot_s=float(args.snapshot_s),
+                      key_file=Path(key_file) if key_file else None)
     return StateStore(
         cfg, mission_id, service, fingerprint=fingerprint(setup.cfg.to_json()), static=static_objects(setup)
     )
@@ -357,7 +485,12 @@ def resume(store: StateStore | None, fresh: Any, log: Callable[[str], None]) -> 
     t0 = time.perf_counter()
     state = found.state if found.state is not None else fresh
     for k, record in found.records:
-        state.replay(k, record)
+        try:
+            state.replay(k, record)
+        except Exception as exc:  # a log of other code, or one a foreign hand wrote: one line
+            raise UserInputError(f"cannot replay step {k} of the step log {store.wal_path} "
+                                 f"({type(exc).__name__}: {exc}); delete the folder {store.folder} "
+                                 "to start afresh") from None
     log(
         f"resumed from step {found.last_step} (snapshot of step {found.snapshot_step}, "
         f"{len(found.records)} logged steps replayed in {time.perf_counter() - t0:.2f} s)"

@@ -51,3 +51,18 @@ def run_mada() -> Callable[..., subprocess.CompletedProcess[str]]:
         )
 
     return run
+
+
+@pytest.fixture(scope="session", autouse=True)
+def state_key_outside_home(tmp_path_factory):
+    """Snapshots are signed with a key kept outside the state folder (services/checkpoint.py); the
+    tests (and the services they start, which inherit the environment) use one of their own
+    instead of creating ~/.config/mada/state.key."""
+    key = tmp_path_factory.mktemp("state-key") / "state.key"
+    old = os.environ.get("MADA_STATE_KEY_FILE")
+    os.environ["MADA_STATE_KEY_FILE"] = str(key)
+    yield key
+    if old is None:
+        os.environ.pop("MADA_STATE_KEY_FILE", None)
+    else:
+        os.environ["MADA_STATE_KEY_FILE"] = old

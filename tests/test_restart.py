@@ -376,3 +376,112 @@ def test_the_simulator_stops_the_robot_when_commands_stop(tmp_path):
     assert sim.returncode == 0, err
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["end_reason"] == "stopped" and not summary["collided"]
+
+
+# -- state files that were tampered with or damaged (issue 18, rows 5 and 6) ---------------------
+class _Payload:
+    """A pickle that runs code when it is loaded (what an attacker drops into the state folder)."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.write_text, (self.marker, "the snapshot ran code"))
+
+
+def _follower_store(tmp_path: Path, **kw) -> StateStore:
+    setup = prepare_mission(MissionConfig(map="small", seed=1, max_time_s=1.0))
+    return StateStore(StateConfig(tmp_path / "state", **kw), "m", "follower",
+                      fingerprint=fingerprint(setup.cfg.to_json()), static=static_objects(setup))
+
+
+def test_a_snapshot_not_signed_with_the_state_key_is_refused_before_it_is_unpickled(tmp_path):
+    import pickle
+
+    marker = tmp_path / "pwned"
+    store = _follower_store(tmp_path)
+    store.folder.mkdir(parents=True)
+    store.wal_path.write_bytes(b"")  # a log beside it, as a real state folder has
+    store.snap_path.write_bytes(pickle.dumps({"header": {}, "step": 0, "state": _Payload(marker)}))
+    with pytest.raises(UserInputError, match="not a mada snapshot"):
+        _follower_store(tmp_path).load()
+    # the format-2 layout with a valid-looking header but no key: the signature does not match
+    good = _follower_store(tmp_path)
+    good.snap_path.unlink()
+    good.load()
+    good.snapshot(3, {"x": 1})
+    good.close()
+    data = bytearray(good.snap_path.read_bytes())
+    evil = pickle.dumps(_Payload(marker))
+    head_end = len(data) - len(pickle.dumps({"x": 1}, protocol=5))
+    good.snap_path.write_bytes(bytes(data[:head_end]) + evil)
+    with pytest.raises(UserInputError, match="not signed with this machine's state key"):
+        _follower_store(tmp_path).load()
+    assert not marker.exists()
+    # the key must live outside the state folder
+    with pytest.raises(UserInputError, match="must not lie inside the state folder"):
+        _follower_store(tmp_path, key_file=tmp_path / "state" / "key")
+
+
+def test_a_damaged_log_or_a_missing_snapshot_is_refused_with_one_line(tmp_path):
+    store = _follower_store(tmp_path)
+    assert store.load() is None
+    for k in range(5):
+        store.log_step(k, {"x": bytes([k]) * 100})
+    store.close()
+    data = bytearray(store.wal_path.read_bytes())
+    intact = bytes(data)
+    for at in (len(data) // 2, len(data) - 30, 40):  # inside a payload, the last record, a header
+        data[at] ^= 0x10
+        store.wal_path.write_bytes(bytes(data))
+        with pytest.raises(UserInputError, match="is damaged at byte"):
+            _follower_store(tmp_path).load()
+        data = bytearray(intact)
+    store.wal_path.write_bytes(intact)
+    again = _follower_store(tmp_path)
+    assert [k for k, _ in again.load().records] == [0, 1, 2, 3, 4]
+    again.snapshot(4, {"x": 4})
+    again.log_step(5, {"x": b"5"})
+    again.close()
+    snap = again.snap_path.read_bytes()
+    again.snap_path.unlink()  # the log goes on from a snapshot that is gone
+    with pytest.raises(UserInputError, match="continues the snapshot of step 4, which is missing"):
+        _follower_store(tmp_path).load()
+    again.snap_path.write_bytes(snap)
+    wal = again.wal_path.read_bytes()
+    again.wal_path.unlink()
+    with pytest.raises(UserInputError, match=r"step log .* is missing next to the snapshot"):
+        _follower_store(tmp_path).load()
+    again.wal_path.write_bytes(wal)
+    found = _follower_store(tmp_path).load()
+    assert (found.snapshot_step, [k for k, _ in found.records], found.state) == (4, [5], {"x": 4})
+
+
+def test_a_service_on_a_damaged_log_exits_with_one_line_instead_of_resuming(tmp_path):
+    """Row 6 as a process: the restarted simulator used to resume on the shortened log (exit 0, a
+    different mission); now it refuses before the mission runs."""
+    from common.mission.setup import resolve_config, setup_from_grid
+    from services.cli import build_parser, mission_config_from_args
+
+    args = ["--max-time", "1", "--mission-id", "m1"]
+    resolved, scenario = resolve_config(mission_config_from_args(build_parser().parse_args(
+        ["mission", "--max-time", "1"])))
+    setup = setup_from_grid(resolved, scenario.grid, scenario=scenario)
+    store = StateStore(StateConfig(tmp_path / "state"), "m1", "simulator",
+                       fingerprint=fingerprint(setup.cfg.to_json()), static=static_objects(setup))
+    store.load()
+    for k in range(4):
+        store.log_step(k, {"x": b"y" * 50})
+    store.close()
+    data = bytearray(store.wal_path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    store.wal_path.write_bytes(bytes(data))
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.simulator", "--robot", f"t-damaged-{os.getpid()}", "--no-rrd",
+         "--state-dir", str(tmp_path / "state"), *args, "--out", str(tmp_path / "out")],
+        capture_output=True, text=True, timeout=DEADLINE_S,
+    )
+    errors = [ln for ln in proc.stderr.splitlines() if "error" in ln]
+    assert proc.returncode == 2, proc.stderr
+    assert len(errors) == 1 and "is damaged at byte" in errors[0] and "Traceback" not in proc.stderr
+    assert not (tmp_path / "out" / "summary.json").exists()
