@@ -76,7 +76,7 @@ services:
       - "7447:7447"
     healthcheck:
       # a TCP connect to the listening port, no zenoh session: busybox nc in the official
-      # (Alpine) image, Python in the offline stand-in (docs/docker.md)
+      # (Alpine) image, Python in the offline stand-in (README, docker compose)
       test: ["CMD-SHELL", "nc -z 127.0.0.1 7447 2>/dev/null || python -c \"import socket; socket.create_connection(('127.0.0.1', 7447), 2).close()\""]
       interval: 5s
       timeout: 3s
