@@ -34,7 +34,8 @@ clean:
 # zenoh-bridge-ros2dds (user ros2dds): secrets/ros2dds.json5 is its complete configuration, to copy
 # to the robot (MADA_ROUTER: the endpoint the robot reaches this machine's router at). Never
 # committed; 0600, owned by you: the containers run as you (services/container.py). Also makes the
-# output folders, so that they are yours from the start.
+# output folders, so that they are yours from the start, and secrets/state.key, the key that signs the
+# services' snapshots (kept across `docker compose up`s, outside the state folder).
 MADA_ROUTER ?= tcp/$(shell hostname):7447
 secrets:
 	@test ! -e secrets/zenoh_users.txt || { echo "secrets/ exists; remove it to make new credentials" >&2; exit 1; }
@@ -46,6 +47,7 @@ secrets:
 	done
 	p=$$(sed -n 's/^ros2dds://p' secrets/zenoh_users.txt); \
 	  sed -e "s|@ENDPOINT@|$(MADA_ROUTER)|" -e "s|@PASSWORD@|$$p|" config/ros2dds-bridge.json5.in > secrets/ros2dds.json5
+	openssl rand 32 > secrets/state.key
 	chmod 600 secrets/*
 	mkdir -p out/compose out/state out/hardware recordings
 

@@ -44,6 +44,7 @@ x-service: &service
     MADA_STATE_DIR: /state  # step log + snapshots: a service restarted after a crash resumes
     MADA_WRITABLE: /recordings:/state  # folders the entrypoint gives to the host user
     MADA_HEARTBEAT: /tmp/mada-heartbeat  # rewritten every 2 s while announced and connected
+    MADA_STATE_KEY_FILE: /run/secrets/state.key  # signs the snapshots; outside /state, kept across ups
   volumes:
     - ./recordings:/recordings
     - ./out/state:/state
@@ -89,6 +90,8 @@ services:
     secrets:
       - source: zenoh_perception
         target: zenoh_client.json5
+      - source: mada_state_key
+        target: state.key
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
@@ -100,6 +103,8 @@ services:
     secrets:
       - source: zenoh_planner
         target: zenoh_client.json5
+      - source: mada_state_key
+        target: state.key
 
   follower:
     <<: *service
@@ -107,6 +112,8 @@ services:
     secrets:
       - source: zenoh_follower
         target: zenoh_client.json5
+      - source: mada_state_key
+        target: state.key
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
@@ -123,6 +130,8 @@ services:
     secrets:
       - source: zenoh_simulator
         target: zenoh_client.json5
+      - source: mada_state_key
+        target: state.key
     command:
       - mada-simulator
       - --map
@@ -155,6 +164,8 @@ services:
     secrets:
       - source: zenoh_perception
         target: zenoh_client.json5
+      - source: mada_state_key
+        target: state.key
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
@@ -166,6 +177,8 @@ services:
     secrets:
       - source: zenoh_planner
         target: zenoh_client.json5
+      - source: mada_state_key
+        target: state.key
 
   follower-rt:
     <<: *realtime
@@ -173,6 +186,8 @@ services:
     secrets:
       - source: zenoh_follower
         target: zenoh_client.json5
+      - source: mada_state_key
+        target: state.key
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
@@ -197,6 +212,8 @@ services:
     secrets:
       - source: zenoh_bridge
         target: zenoh_client.json5
+      - source: mada_state_key
+        target: state.key
     command:
       - mada-bridge
       - --map
@@ -233,8 +250,10 @@ services:
       test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
              "bridge"]
 
-# Zenoh credentials (never committed): `make secrets`, config/README.md.
+# Zenoh credentials and the snapshots' signing key (never committed): `make secrets`, config/README.md.
 secrets:
+  mada_state_key:
+    file: ./secrets/state.key
   zenoh_users:
     file: ./secrets/zenoh_users.txt
   zenoh_simulator:

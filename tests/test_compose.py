@@ -228,6 +228,10 @@ def test_the_services_run_as_the_owner_of_their_secret(compose):
         mounted = {str(v).split(":")[1] for v in svc["volumes"] if not str(v).endswith(":ro")}
         assert mounted <= writable, (name, mounted, writable)
         assert env["MADA_ZENOH_CONFIG"] == "/run/secrets/zenoh_client.json5", name
+        key = env["MADA_STATE_KEY_FILE"]  # the snapshots' key: a secret, not in the state folder
+        assert key.startswith("/run/secrets/") and not key.startswith(env["MADA_STATE_DIR"]), name
+        targets = {s["target"] for s in svc["secrets"]}
+        assert targets == {"zenoh_client.json5", "state.key"}, (name, targets)
 
 
 def test_dockerfile_installs_the_dependencies_before_the_sources():
