@@ -143,6 +143,35 @@ def _remaining(deadline: float) -> float | None:
     return None if deadline == math.inf else max(0.0, deadline - time.monotonic())
 
 
+class Pacer:
+    """A fixed-rate loop that never catches up: after a stall (SIGSTOP, a slow step, a loaded
+    machine) the next tick is one period from now, not the missed ticks run back to back.
+
+    ``wait()`` sleeps until the next tick (on ``stop``, so a stop ends the wait) and returns how many
+    ticks were skipped (0 normally). A real-time simulator must not run missed steps blind: after a
+    10 s stall it ran 73 steps in 2 s with the control lagging behind, and hit a wall (issue 18).
+    """
+
+    def __init__(self, period_s: float, stop: threading.Event) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ConfigError(f"a loop period must be a positive number, got {period_s!r}")
+        self.period_s = float(period_s)
+        self._stop = stop
+        self._next = time.monotonic() + self.period_s
+        self.skipped = 0  # ticks skipped so far
+
+    def wait(self) -> int:
+        self._stop.wait(max(0.0, self._next - time.monotonic()))  # the rate, not a synchronisation
+        now = time.monotonic()
+        late = int((now - self._next) // self.period_s)
+        if late >= 1:  # behind by a whole period or more: start again from now
+            self._next = now + self.period_s
+            self.skipped += late
+            return late
+        self._next += self.period_s
+        return 0
+
+
 # --------------------------------------------------------------------------- receivers
 class Latest(Generic[M]):
     """The newest message on one key (older ones are overwritten, never queued)."""

@@ -70,7 +70,8 @@ def add_service_options(p: argparse.ArgumentParser) -> None:
         help="stream to a running Rerun viewer at this gRPC URL instead of a file",
     )
     p.add_argument(
-        "--startup-timeout", type=float, default=120.0, help="seconds to wait for the mission set-up"
+        "--startup-timeout", type=positive_seconds, default=120.0,
+        help="seconds to wait for the mission set-up",
     )
     p.add_argument(
         "--realtime",
@@ -78,7 +79,9 @@ def add_service_options(p: argparse.ArgumentParser) -> None:
         default=os.environ.get("MADA_REALTIME", "") == "1",
         help="real-time mode: work on the newest data at its own rate (hardware); default lockstep",
     )
-    p.add_argument("--step-timeout", type=float, default=60.0, help="seconds to wait for one step's inputs")
+    p.add_argument(
+        "--step-timeout", type=positive_seconds, default=60.0, help="seconds to wait for one step's inputs"
+    )
 
 
 def add_state_options(p: argparse.ArgumentParser) -> None:
@@ -104,6 +107,17 @@ def add_state_options(p: argparse.ArgumentParser) -> None:
         help="with --state-dir: snapshot the state once the steps since the last snapshot took this "
         "many seconds of computation (bounds the replay on restart)",
     )
+
+
+def positive_seconds(text: str) -> float:
+    """A duration option: a finite number > 0 (a NaN timeout never fires, a zero one spins)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text}")
+    return value
 
 
 def _non_negative_float(text: str) -> float:

@@ -22,12 +22,13 @@ from common import messages as m
 from common.mission.follower_stage import FollowerStage
 from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
 from services.lockstep import StepJoiner
-from services.runtime import Node
+from services.runtime import Node, Pacer
 from services.service_base import (
     add_state_options,
     fetch_setup,
     last_step,
     open_service_recording,
+    positive_seconds,
     refuse_step,
     service_main,
 )
@@ -39,13 +40,13 @@ CACHE_STEPS = 8  # commands kept to answer a resent step
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--pose-timeout",
-        type=float,
+        type=positive_seconds,
         default=0.5,
         help="real-time watchdog: zero velocity when the pose is older than this, s",
     )
     p.add_argument(
         "--path-timeout",
-        type=float,
+        type=positive_seconds,
         default=1.0,
         help="real-time watchdog: zero velocity when the path is older than this, s",
     )
@@ -164,7 +165,7 @@ def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> 
     """
     pose_rx, path_rx, obs_rx = inputs
     empty = m.ObstaclePoints(stamp_s=0.0, step=0, points_xy=np.zeros((0, 2)))
-    next_t = time.monotonic()
+    pacer = Pacer(dt_s, stop)  # after a stall: the next command from the newest data, no burst
     while not stop.is_set() and end.peek() is None:
         pose, path = pose_rx.peek(), path_rx.peek()
         if pose is not None:
@@ -176,8 +177,7 @@ def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> 
             pub_cmd.put(cmd)
             if rec is not None:
                 _log_cmd(rec, cmd)
-        next_t += dt_s
-        stop.wait(max(0.0, next_t - time.monotonic()))  # the control rate, not a synchronisation
+        pacer.wait()
     if rec is not None:
         rec.flush()
 

@@ -37,8 +37,15 @@ from services.checkpoint import (
     write_marker,
 )
 from services.lockstep import StepJoiner
-from services.runtime import Node
-from services.service_base import add_state_options, last_step, map_msg, open_service_recording, service_main
+from services.runtime import Node, Pacer
+from services.service_base import (
+    add_state_options,
+    last_step,
+    map_msg,
+    open_service_recording,
+    positive_seconds,
+    service_main,
+)
 
 NAME = "simulator"
 PLANNING_SIDE = ("perception", "planner", "follower")
@@ -70,10 +77,12 @@ def configure(p: argparse.ArgumentParser) -> None:
         default=",".join(PLANNING_SIDE),
         help="services that must be alive before the first step (comma-separated)",
     )
-    p.add_argument("--resend", type=float, default=2.0, help="seconds before a step is published again")
+    p.add_argument(
+        "--resend", type=positive_seconds, default=2.0, help="seconds before a step is published again"
+    )
     p.add_argument(
         "--cmd-timeout",
-        type=float,
+        type=positive_seconds,
         default=0.5,
         help="real-time mode: the robot stops when no command arrived for this long, s",
     )
@@ -178,7 +187,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         wall_before_s = max(0.0, time.time() - state.started_unix_s)
     steps = _Steps(state, store, node.log)
     if args.realtime:
-        _run_realtime(args, side, newest, (pub_clock, pub_pose, pub_scan), steps, log, stop)
+        _run_realtime(args, side, newest, (pub_clock, pub_pose, pub_scan), steps, log, stop, node.log)
     else:
         _run_lockstep(args, side, (pub_clock, pub_pose, pub_scan), joiner, steps, log, watch, stop)
 
@@ -288,13 +297,13 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, steps: _Steps, log, 
         steps.apply(k, joined.msgs["cmd"], status, planning, preview)
 
 
-def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, stop) -> None:
+def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, stop, log_line) -> None:
     """The world runs at wall-clock speed on the newest command; no command for a while = stop."""
     pub_clock, pub_pose, pub_scan = pubs
     cmd_rx, status_q = newest
     dt = side.setup.cfg.dt_s
     radius = side.setup.cfg.robot.radius_m
-    next_t = time.monotonic()
+    pacer = Pacer(dt, stop)
     status = None
     while side.end_reason is None:
         if stop.is_set():
@@ -303,8 +312,10 @@ def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, 
         sensed = side.sense()
         _publish(pub_clock, pub_pose, pub_scan, sensed)
         _log_sensed(log, side, sensed, radius)
-        next_t += dt
-        stop.wait(max(0.0, next_t - time.monotonic()))  # the simulated clock runs at wall speed
+        skipped = pacer.wait()  # the simulated clock runs at wall speed, and never catches up
+        if skipped:
+            log_line(f"fell behind the wall clock by {skipped} steps ({skipped * dt:.1f} s); not running "
+                     "them: the simulated time goes on from here")
         cmd = cmd_rx.peek()
         if cmd is None or cmd_rx.age_s() > args.cmd_timeout:  # watchdog: commands stopped
             cmd = m.CmdVel(stamp_s=sensed.pose.stamp_s, step=sensed.pose.step, v_mps=0.0, w_rps=0.0)
