@@ -12,6 +12,7 @@ import importlib
 import importlib.metadata
 import json
 import os
+import pwd
 import re
 import shlex
 import subprocess
@@ -278,7 +279,11 @@ def test_the_entrypoint_takes_the_secret_owner_and_hands_over_the_folders(tmp_pa
     argv = [sys.executable, "-m", "services.container", "sh", "-c", "id -u; id -g; echo $HOME"]
     proc = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=REPO_ROOT, timeout=60)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == ["1234", "1234", "/tmp"], proc.stdout  # no passwd entry: HOME=/tmp
+    try:
+        home = pwd.getpwuid(1234).pw_dir
+    except KeyError:
+        home = "/tmp"  # no passwd entry (the usual case in the image): HOME=/tmp
+    assert proc.stdout.split() == ["1234", "1234", home], proc.stdout
     assert (tmp_path / "out").stat().st_uid == 1234
     assert "running sh as uid 1234:1234, the owner of" in proc.stderr
 
