@@ -29,6 +29,7 @@ from pathlib import Path
 from common.errors import UserInputError
 from common.keys import Keys
 from services.cpu_latency import ENV, CpuLatencyHold, parse_latency
+from services.output_files import OutLock, check_writable
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
 SERVICES = ("perception", "planner", "follower", "simulator")  # the simulator last: it waits for the others
@@ -111,8 +112,26 @@ def cpu_latency_setting(args: argparse.Namespace) -> int | None:
         raise UserInputError(f"{ENV} {exc}") from None
 
 
+def check_before_start(args: argparse.Namespace) -> None:
+    """What would make the mission fail, found before any process starts (one line, exit 2): the
+    scenario and its map, the people count, the output, recordings and state folders."""
+    from common.mission.setup import resolve_config
+    from common.sim.people import check_people_fit
+    from services.cli import mission_config_from_args
+
+    check_writable(args.out, "output folder")
+    if not args.no_rrd:
+        check_writable(Path(args.recordings), "recordings folder")
+    _, state_dir, _ = restart_settings(args)
+    if state_dir is not None:
+        check_writable(Path(state_dir), "state folder")
+    resolved, scenario = resolve_config(mission_config_from_args(args))
+    check_people_fit(scenario, int(resolved.obstacles))
+
+
 def run_up(args: argparse.Namespace) -> UpResult:
-    with CpuLatencyHold(cpu_latency_setting(args)) as hold:
+    check_before_start(args)
+    with OutLock(args.out), CpuLatencyHold(cpu_latency_setting(args)) as hold:
         if hold.error is not None:
             print(f"mada up: CPU idle states not limited ({hold.error}); lockstep steps run slower "
                   "(services/cpu_latency.py)", file=sys.stderr, flush=True)
@@ -194,6 +213,8 @@ def _run_up(args: argparse.Namespace) -> UpResult:
                 died.append(name)
     summary_path = args.out / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() and sim.returncode == 0 else None
+    if summary is not None and summary.get("mission_id") != mission_id:
+        summary = None  # not this mission's (it did not write one): never report another's
     code = 0 if summary is not None and not died else 1
     if code == 0 and default_state and state_dir is not None:
         shutil.rmtree(state_dir / mission_id, ignore_errors=True)  # the mission ended: nothing to resume

@@ -8,24 +8,21 @@ from pathlib import Path
 
 import numpy as np
 
-from common.errors import UserInputError
 from common.mission.runner import MissionResult, run_mission
+from services.output_files import check_writable, write_atomic
 
 
 def prepare_out_dir(out: Path) -> None:
-    """Create the output folder before any work, so a bad --out fails at once as a user error."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserInputError(f"cannot create the output folder '{out}': {exc.strerror or exc}") from None
+    """Create the output folder and write a probe file in it before any work, so a bad or
+    read-only --out fails at once as a user error (not after the whole mission)."""
+    check_writable(out, "output folder")
 
 
 def write_outputs(result: MissionResult, out: Path) -> None:
-    """summary.json and summary.png of a finished mission (the .rrd is written while it runs)."""
+    """trajectory.csv, summary.png, then summary.json of a finished mission, each whole or absent
+    (services/output_files.py); the .rrd is written while it runs."""
     from services.viz.figures import mission_figure
 
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
     write_trajectory(result.trajectory, out / "trajectory.csv")
     per, planner = result.perception, result.planner
     tracks = [t.trajectory_xy for t in per.tracks if len(t.trajectory_xy)]
@@ -46,11 +43,21 @@ def write_outputs(result: MissionResult, out: Path) -> None:
             f" · path {s['path_length_m']:.1f} m · {s['mission_time_s']:.0f} s"
         ),
     )
+    write_summary(result.summary, out)
+
+
+def write_summary(summary: dict, out: Path) -> None:
+    """summary.json, last of a mission's outputs: once it is there, the rest is too."""
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
 
 
 def write_trajectory(trajectory: np.ndarray, path: Path) -> None:
     """The robot's trajectory, one row per control step: t_s, x_m, y_m, yaw_rad (full precision)."""
-    np.savetxt(path, trajectory, delimiter=",", header="t_s,x_m,y_m,yaw_rad", comments="", fmt="%.17g")
+    import io
+
+    buf = io.BytesIO()
+    np.savetxt(buf, trajectory, delimiter=",", header="t_s,x_m,y_m,yaw_rad", comments="", fmt="%.17g")
+    write_atomic(path, buf.getvalue())
 
 
 def run_mission_command(args: argparse.Namespace) -> int:
@@ -82,8 +89,7 @@ def run_offline_command(args: argparse.Namespace) -> int:
     prepare_out_dir(args.out)
     scenario = load_scenario(args.map)
     plan = build_offline_plan(scenario.grid, robot=RobotConfig(), cfg=OfflineConfig())
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "offline.json").write_text(json.dumps(plan_to_json(plan), indent=1) + "\n")
+    write_atomic(args.out / "offline.json", json.dumps(plan_to_json(plan), indent=1) + "\n")
     offline_figure(plan, args.out / "offline.png")
     n = int(plan.partitions.points_xy.shape[0])
     print(

@@ -224,9 +224,7 @@ def run_sweep(
         raise ConfigError(f"--jobs must be at least 1, got {jobs}")
     if max_runs is not None and max_runs < 1:
         raise ConfigError(f"--max-runs must be at least 1, got {max_runs}")
-    runs = expand_runs(exp)
-    if max_runs is not None:
-        runs = runs[:max_runs]
+    runs = expand_runs(exp, limit=max_runs)  # lazily: --max-runs 1 of a huge grid expands one
     _check_registries(runs, exp.source)
     client = _dask_client(scheduler) if executor == "dask" else None
     out.mkdir(parents=True, exist_ok=True)
@@ -315,10 +313,11 @@ def _install_sigterm():
 def write_outputs(exp: Experiment, runs: Sequence[RunSpec], out: Path) -> dict[tuple[str, ...], str]:
     """results.csv, plots/*.png and report.md from runs.jsonl; returns grouping -> plot path (relative)."""
     from common.experiments.results import collect_groups
+    from services.output_files import write_atomic
     from services.viz.sweep_plots import sweep_figure
 
     records = parse_runs((out / RUNS_FILE).read_bytes()).records
-    (out / "results.csv").write_text(format_csv(results_rows(runs, records)))
+    write_atomic(out / "results.csv", format_csv(results_rows(runs, records)))
     plots: dict[tuple[str, ...], str] = {}
     for keys in exp.groupings or ((),):
         groups = collect_groups(exp, runs, records, keys)
@@ -329,7 +328,7 @@ def write_outputs(exp: Experiment, runs: Sequence[RunSpec], out: Path) -> dict[t
         title = f"{exp.name}{fig} by {' / '.join(keys) or 'all'}"
         sweep_figure(groups, out / rel, title=title)
         plots[keys] = rel
-    (out / "report.md").write_text(render_report(exp, runs, records, plots=plots))
+    write_atomic(out / "report.md", render_report(exp, runs, records, plots=plots))  # last
     return plots
 
 

@@ -106,6 +106,11 @@ class Crowd:
         self.v_mps = float(v_mps)
         self.w_rps = float(w_rps)
         n = int(n_people)
+        cap = people_capacity(field.grid, regions, cfg)
+        if n > cap:
+            where = "the people regions" if regions else "the free space"
+            raise ScenarioError(f"{n} people do not fit: {where} hold at most {cap} "
+                                f"{cfg.person_length_m} x {cfg.person_width_m} m people")
         self.region_of = (np.arange(n) % len(regions)) if regions else np.full(n, -1)
         self.size_m = np.array([cfg.person_length_m, cfg.person_width_m])
         self.clear_radius_m = person_clear_radius_m(cfg)
@@ -251,14 +256,86 @@ def _axis_rect_bounds(regions: Sequence[Polygon]) -> np.ndarray | None:
     return np.array(out, dtype=np.float64)
 
 
-def _candidate_cells(field: BlockedField, region: Polygon | None) -> np.ndarray:
-    """(row, col) of the free cells whose centre lies in ``region`` (all free cells if None)."""
-    grid = field.grid
+def people_capacity(grid, regions: Sequence[Polygon], cfg: SimConfig) -> int:
+    """How many people the map holds: its free area (or that of the smallest people region, times
+    the number of regions, since people are split evenly over them) over one person's rectangle."""
+    person_m2 = cfg.person_length_m * cfg.person_width_m
+    cell_m2 = grid.resolution_m**2
+    if not regions:
+        return int(np.count_nonzero(grid.free) * cell_m2 / person_m2)
+    smallest = min(int(_candidate_cells_of(grid, poly).shape[0]) for poly in regions)
+    return int(smallest * cell_m2 / person_m2) * len(regions)
+
+
+def check_people_fit(scenario, n_people: int, cfg: SimConfig | None = None) -> None:
+    """Raise ``ScenarioError`` when ``n_people`` cannot stand on the scenario's free space (issue 18:
+    --obstacles 100000 hung in the placement)."""
+    cfg = cfg if cfg is not None else SimConfig()
+    cap = people_capacity(scenario.grid, tuple(scenario.people_regions), cfg)
+    if n_people > cap:
+        where = "its people regions" if scenario.people_regions else "its free space"
+        raise ScenarioError(f"{n_people} people do not fit on {scenario.name!r}: {where} hold at most {cap} "
+                            f"{cfg.person_length_m} x {cfg.person_width_m} m people")
+
+
+class _Placed:
+    """The people placed so far, sorted by a grid cell of side ``cell_m``: "is any placed person
+    closer than ``cell_m`` to these candidates" looks only at the 3 x 3 cells around each one, with
+    the same differences and ``hypot`` as the whole-crowd comparison, so the same answer, in time
+    independent of the crowd's size."""
+
+    _OFF = 2**30
+
+    def __init__(self, cell_m: float) -> None:
+        self.cell_m = float(cell_m)
+        self.keys = np.zeros(0, np.int64)
+        self.xy = np.zeros((0, 2))
+
+    def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (np.floor(x / self.cell_m).astype(np.int64) + self._OFF,
+                np.floor(y / self.cell_m).astype(np.int64) + self._OFF)
+
+    def add(self, x: float, y: float) -> None:
+        cx, cy = self._cells(np.array([x]), np.array([y]))
+        key = cx[0] * 2**31 + cy[0]
+        i = int(np.searchsorted(self.keys, key, side="right"))
+        self.keys = np.insert(self.keys, i, key)
+        self.xy = np.insert(self.xy, i, [x, y], axis=0)
+
+    def apart(self, xy: np.ndarray, apart_m: float) -> np.ndarray:
+        """Bool per candidate: every placed person at least ``apart_m`` (<= cell_m) away."""
+        n = xy.shape[0]
+        if self.keys.size == 0:
+            return np.ones(n, dtype=bool)
+        cx, cy = self._cells(xy[:, 0], xy[:, 1])
+        d = np.arange(-1, 2)
+        keys = (cx[:, None, None] + d[None, :, None]) * 2**31 + (cy[:, None, None] + d[None, None, :])
+        keys = keys.reshape(n, 9)
+        lo = np.searchsorted(self.keys, keys.ravel(), side="left")
+        hi = np.searchsorted(self.keys, keys.ravel(), side="right")
+        counts = hi - lo
+        total = int(counts.sum())
+        if total == 0:
+            return np.ones(n, dtype=bool)
+        cand = np.repeat(np.arange(n * 9) // 9, counts)
+        member = np.repeat(lo, counts) + (np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts))
+        dist = np.hypot(xy[cand, 0] - self.xy[member, 0], xy[cand, 1] - self.xy[member, 1])
+        near = np.zeros(n, dtype=bool)
+        near[cand[~(dist >= apart_m)]] = True
+        return ~near
+
+
+def _candidate_cells_of(grid, region: Polygon | None) -> np.ndarray:
     rc = np.argwhere(grid.free)
     if region is not None and rc.size:
         xy = grid.points_from_cells(rc)
         rc = rc[shapely.contains_xy(region, xy[:, 0], xy[:, 1])]
     return rc
+
+
+def _candidate_cells(field: BlockedField, region: Polygon | None) -> np.ndarray:
+    """(row, col) of the free cells whose centre lies in ``region`` (all free cells if None)."""
+    return _candidate_cells_of(field.grid, region)
 
 
 def _place(
@@ -282,6 +359,7 @@ def _place(
     apart_m = float(np.hypot(*size))  # centres this far apart: rectangles cannot overlap
     cells = {r: _candidate_cells(field, regions[r] if r >= 0 else None) for r in np.unique(region_of)}
     start = np.asarray(start_xy, dtype=np.float64).reshape(2)
+    placed = _Placed(apart_m)  # "apart from everyone placed" in time independent of the crowd
     for i in range(n):
         r = int(region_of[i])
         rc = cells[r]
@@ -305,8 +383,7 @@ def _place(
             if fallback is None:
                 fallback = np.flatnonzero(ok)[0], xy, yaw
             if i > 0:
-                d = np.hypot(xy[:, 0:1] - pose[None, :i, 0], xy[:, 1:2] - pose[None, :i, 1])
-                apart = ok & np.all(d >= apart_m, axis=1)
+                apart = ok & placed.apart(xy, apart_m)
                 if apart.any():
                     j = int(np.flatnonzero(apart)[0])
                     chosen = (xy[j, 0], xy[j, 1], yaw[j])
@@ -326,4 +403,5 @@ def _place(
                 f"start fits a {cfg.person_length_m} x {cfg.person_width_m} m rectangle (res {res} m)"
             )
         pose[i] = chosen
+        placed.add(float(chosen[0]), float(chosen[1]))
     return pose

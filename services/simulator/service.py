@@ -14,7 +14,6 @@ random generator, the metrics) and publishes again the step it was waiting on.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import threading
 import time
@@ -116,9 +115,11 @@ class SimulatorState:
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     from services.cli import mission_config_from_args
-    from services.mission_cmd import write_trajectory
+    from services.mission_cmd import write_summary, write_trajectory
+    from services.output_files import check_writable
 
     keys = node.keys
+    check_writable(args.out, "output folder")  # before the mission, not after it
     resolved, scenario = resolve_config(mission_config_from_args(args))
     setup = setup_from_grid(resolved, scenario.grid, scenario=scenario)
     choice = choose_mission(args.state_dir, args.mission_id, resume=args.resume,
@@ -198,9 +199,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         strategy=resolved.strategy,
         mission_id=mission_id,
     )
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_trajectory(side.trajectory_array(), args.out / "trajectory.csv")
+    write_summary(summary, args.out)  # last: a summary.json means the trajectory is there too
     pub_end.put(
         m.MissionStatus(
             stamp_s=side.sim.time_s,

@@ -127,7 +127,10 @@ def _figure(grid: GridMap):
 
 
 def _save(fig, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from services.output_files import save_figure_atomic
+
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        save_figure_atomic(fig, path)  # whole or absent (services/output_files.py)
+    finally:
+        plt.close(fig)

@@ -71,7 +71,10 @@ def sweep_figure(groups: Sequence[GroupValues], path: Path, *, title: str) -> Pa
         fig.legend(handles, [str(c) for c in colours], loc="outside right upper", title="strategy")
     counts = ", ".join(f"{g.label}{'/' + g.colour if g.colour else ''}: {g.n_ok}" for g in groups)
     fig.suptitle(f"{title}\nfinished runs per group: {counts}" if len(counts) < 160 else title)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    from services.output_files import save_figure_atomic
+
+    try:
+        save_figure_atomic(fig, path, dpi=90)
+    finally:
+        plt.close(fig)
     return path
