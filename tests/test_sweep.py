@@ -377,3 +377,17 @@ def test_dask_executor_on_a_local_cluster(tmp_path: Path) -> None:
     assert (outcome.ran, outcome.failed) == (2, 0)
     recs = parse_runs((tmp_path / "out" / "runs.jsonl").read_bytes()).records
     assert len(recs) == 2 and all(r["summary"]["mission_time_s"] == 5.0 for r in recs.values())
+
+
+def test_huge_grids_are_bounded_and_expanded_lazily() -> None:
+    """Issue 18 row 14: seeds count 10^8 was a MemoryError; a 10^6-run grid with --max-runs 1 hung
+    while every run was expanded first."""
+    with pytest.raises(ConfigError, match="more than 100000"):
+        _exp('name = "x"\nseeds = { start = 0, count = 100000000 }\n[base]\nmap = "small"\n')
+    huge = _exp('name = "x"\nseeds = { start = 0, count = 100000 }\n[base]\nmap = "small"\n'
+                '[grid]\no_th = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]\n')
+    with pytest.raises(ConfigError, match="1000000 runs, more than 100000"):
+        expand_runs(huge, presets=_lookup)
+    t0 = time.monotonic()
+    first = expand_runs(huge, presets=_lookup, limit=1)
+    assert len(first) == 1 and first[0].seed == 0 and time.monotonic() - t0 < 1.0

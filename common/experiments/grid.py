@@ -276,6 +276,8 @@ def _parse_seeds(spec: Any, source: str) -> tuple[int, ...]:
         start, count = spec["start"], spec["count"]
         if not (_is_int(start) and start >= 0 and _is_int(count) and count >= 1):
             raise ConfigError(f"{source}: seeds needs start >= 0 and count >= 1 integers, got {spec!r}")
+        if count > MAX_RUNS:
+            raise ConfigError(f"{source}: seeds count {count} is more than {MAX_RUNS} runs")
         return tuple(range(start, start + count))
     raise ConfigError(f"{source}: seeds must be a list or {{ start = 0, count = 10 }}, got {spec!r}")
 
@@ -355,13 +357,30 @@ def _scenario_presets(map_name: str) -> Mapping[str, int]:
     return MappingProxyType(dict(load_scenario(map_name).obstacle_presets))
 
 
-def expand_runs(exp: Experiment, *, presets: PresetLookup | None = None) -> list[RunSpec]:
+MAX_RUNS = 100_000  # missions one sweep may expand (a seeds count or a grid larger than this is refused)
+
+
+def count_runs(exp: Experiment) -> int:
+    """(grid points) x (seeds), without expanding anything."""
+    return math.prod(len(values) for _, values in exp.grid) * len(exp.seeds)
+
+
+def expand_runs(
+    exp: Experiment, *, presets: PresetLookup | None = None, limit: int | None = None
+) -> list[RunSpec]:
     """Every (grid point x seed) mission, grid in product order (last key fastest), seeds innermost.
+
+    Lazily, up to ``limit`` runs (``--max-runs``): a 10^6-run grid with ``limit=1`` expands one.
+    Without a limit, more than ``MAX_RUNS`` runs are a ConfigError (issue 18: a MemoryError, a hang).
 
     ``obstacles`` given as a string is a preset name of the run's scenario (``presets(map)``,
     default `Scenario.obstacle_presets` of `load_scenario`). Each config is validated by
     `MissionConfig`; two grid points that give the same mission are a ConfigError.
     """
+    total = count_runs(exp)
+    if limit is None and total > MAX_RUNS:
+        raise ConfigError(f"{exp.source}: the experiment has {total} runs, more than {MAX_RUNS}; "
+                          "split it or take the first ones with --max-runs")
     lookup = presets or _scenario_presets
     keys = exp.grid_keys
     runs: list[RunSpec] = []
@@ -382,6 +401,8 @@ def expand_runs(exp: Experiment, *, presets: PresetLookup | None = None) -> list
             where_of[rid] = params
             runs.append(RunSpec(rid, seed, MappingProxyType({k: _thaw(v) for k, v in params.items()}),
                                 MappingProxyType(config)))
+            if limit is not None and len(runs) >= limit:
+                return runs
     return runs
 
 
