@@ -42,6 +42,7 @@ M = TypeVar("M", bound=Message)
 _MODES = ("peer", "client", "router")
 _LOG_FIRST = 10  # log every one of the first rejections on a key ...
 _LOG_EVERY = 1000  # ... then one line per this many
+LOOPBACK_LISTEN = "tcp/127.0.0.1:0"  # where a peer or router listens when no endpoint is given
 
 
 def free_tcp_port() -> int:
@@ -61,7 +62,7 @@ class ZenohConfig:
     """How a service joins the Zenoh network."""
 
     mode: str = "peer"  # "peer" | "client" | "router"
-    listen: tuple[str, ...] = ()  # endpoints to listen on, e.g. "tcp/127.0.0.1:7447"
+    listen: tuple[str, ...] = ()  # endpoints to listen on, e.g. "tcp/127.0.0.1:7447"; none: loopback only
     connect: tuple[str, ...] = ()  # endpoints to connect to
     multicast_scouting: bool = False  # UDP multicast discovery (off: explicit endpoints only)
     config_file: str | None = None  # optional JSON5 zenoh config; the fields above override it
@@ -94,6 +95,10 @@ def zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
         conf.insert_json5("mode", json.dumps(cfg.mode))
         if cfg.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+        elif cfg.mode != "client" and not cfg.config_file:
+            # zenoh's own default, tcp/[::]:0, is every interface: a service started without --listen
+            # would be reachable from other hosts (issue 18). Loopback unless told otherwise.
+            conf.insert_json5("listen/endpoints", json.dumps([LOOPBACK_LISTEN]))
         if cfg.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))

@@ -4,6 +4,7 @@ Every test closes its sessions (a session left open hangs the interpreter at exi
 on conditions with deadlines, never bare sleeps.
 """
 
+import contextlib
 import io
 import json
 import os
@@ -315,3 +316,33 @@ def test_a_slow_lockstep_consumer_loses_nothing(pair):
         assert len(q) <= 4
     sender.join(DEADLINE_S)
     assert got == list(range(60)) and q.dropped == 0
+
+
+def _listening_addresses(inodes: set[str]) -> set[str]:
+    """Local addresses (hex, as /proc/net/tcp* writes them) of this process's listening sockets."""
+    out = set()
+    for table in ("/proc/self/net/tcp", "/proc/self/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            cols = line.split()
+            if cols[3] == "0A" and cols[9] in inodes:  # LISTEN
+                out.add(cols[1].split(":")[0])
+    return out
+
+
+def _socket_inodes() -> set[str]:
+    found = set()
+    for fd in Path("/proc/self/fd").iterdir():
+        with contextlib.suppress(OSError):
+            target = os.readlink(fd)
+            if target.startswith("socket:["):
+                found.add(target[8:-1])
+    return found
+
+
+def test_a_peer_without_listen_endpoints_listens_on_loopback_only():
+    """Issue 18 row 16: a service started as its README shows listened on every interface."""
+    before = _socket_inodes()
+    with Node("loopback-only", Keys("t-listen"), ZenohConfig(mode="peer")):
+        addresses = _listening_addresses(_socket_inodes() - before)
+    assert addresses, "the peer listens somewhere"
+    assert addresses <= {"0100007F"}, addresses  # 127.0.0.1 only: no 0.0.0.0, no [::]
