@@ -53,7 +53,8 @@ def _planner_step(step: int, n_cells: int) -> dict[str, m.Message]:
     return {
         "pose": m.Pose(stamp_s=t, step=step, x_m=3.0, y_m=4.0, yaw_rad=0.0, v_mps=0.0, w_rps=0.0),
         "obstacles": m.Obstacles(stamp_s=t, step=step, track_ids=none_i, positions_xy=none_f.reshape(0, 2),
-                                 velocities_xy=none_f.reshape(0, 2), radii_m=none_f, visible=np.zeros(0, bool),
+                                 velocities_xy=none_f.reshape(0, 2), radii_m=none_f,
+                                 visible=np.zeros(0, bool),
                                  alive=np.zeros(0, bool), points_xy=none_f.reshape(0, 2)),
         "dynamic_areas": m.DynamicAreas(stamp_s=t, step=step, area_ids=none_i, dense=np.zeros(0, bool),
                                         density=none_f, n_obstacles=none_i, area_cells=none_i, polygons=(),
@@ -83,7 +84,8 @@ class Stack:
             if name == "simulator":
                 argv += [*self.mission, "--out", str(self.out)]
             with open(self.tmp / f"{name}.stderr", "w") as err:
-                self.procs[name] = subprocess.Popen(argv, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=err)
+                self.procs[name] = subprocess.Popen(argv, cwd=REPO_ROOT, stdout=subprocess.DEVNULL,
+                                                    stderr=err)
         return self
 
     def __exit__(self, *exc) -> None:

@@ -194,8 +194,8 @@ def test_a_state_dir_that_cannot_be_used_is_one_error_line(tmp_path):
         capture_output=True, text=True, timeout=DEADLINE_S,
     )
     assert proc.returncode == 2
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "state folder" in lines[0] and "Traceback" not in proc.stderr, proc.stderr
+    errors = [ln for ln in proc.stderr.splitlines() if "error" in ln]  # (the simulator says which mission)
+    assert len(errors) == 1 and "state folder" in errors[0] and "Traceback" not in proc.stderr, proc.stderr
 
 
 # -- the four services over Zenoh, each killed once ---------------------------------------------
