@@ -211,6 +211,11 @@ def test_the_lockstep_stack_runs_a_mission_through_the_acl_router(acl_router, tm
             logs[name] = (tmp_path / f"{name}.log").open("w")
             procs[name] = subprocess.Popen(argv, cwd=REPO_ROOT, stdout=logs[name], stderr=subprocess.STDOUT)
         code = procs["simulator"].wait(timeout=120)
+        # the others end on their own once they see the simulator's end of mission (sim_status);
+        # waited for with a deadline: a SIGTERM while one is already exiting (its signal handlers
+        # restored) killed it with -15 on a loaded machine
+        for name in ("perception", "planner", "follower"):
+            procs[name].wait(timeout=60)
     finally:
         stop_processes(procs.values())
         for f in logs.values():
