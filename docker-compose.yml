@@ -68,7 +68,23 @@ x-realtime: &realtime
 services:
   router:
     image: eclipse/zenoh:1.10.2
-    command: ["--config", "/config/router-acl.json5"]
+    # config/router-acl.json5 is a template naming the robot @ROBOT@ (unrendered it allows no mada
+    # key): rendered here for MADA_ROBOT, so each service stays inside mada/<robot>/ (the follower
+    # may put this robot's cmd_vel, no other's); then the image's router starts with it
+    # (/entrypoint.sh in the official image, /zenohd.py in the offline stand-in)
+    entrypoint:
+      - /bin/sh
+      - -c
+      - >-
+        case "$$MADA_ROBOT" in ""|*[!A-Za-z0-9_-]*)
+        echo "router: MADA_ROBOT must be 1-64 letters, digits, _ or -, got '$$MADA_ROBOT'" >&2; exit 2;; esac;
+        [ "$${#MADA_ROBOT}" -le 64 ] || { echo "router: MADA_ROBOT is longer than 64" >&2; exit 2; };
+        sed "s/@ROBOT@/$$MADA_ROBOT/g" /config/router-acl.json5 > /tmp/router-acl.json5 || exit 1;
+        if [ -x /entrypoint.sh ]; then exec /entrypoint.sh "$$@"; fi; exec python /zenohd.py "$$@"
+      - router
+    command: ["--config", "/tmp/router-acl.json5"]
+    environment:
+      MADA_ROBOT: ${MADA_ROBOT:-robot}
     volumes:
       - ./config:/config:ro
     secrets:

@@ -147,14 +147,52 @@ def test_router_image_is_the_installed_zenoh(compose):
     assert tag == importlib.metadata.version("eclipse-zenoh")
 
 
+def _router_render_script(router: dict) -> str:
+    """The router's entrypoint script, `$$` unescaped as compose passes it to the shell."""
+    entry = [str(a) for a in router["entrypoint"]]
+    assert entry[:2] == ["/bin/sh", "-c"], entry
+    return entry[2].replace("$$", "$")
+
+
 def test_router_config_is_mounted_from_config(compose):
+    """The router's --config is the ACL template of ./config rendered by its entrypoint."""
     router = compose["services"]["router"]
     command = [str(a) for a in router["command"]]
-    inside = Path(command[command.index("--config") + 1])
+    rendered = command[command.index("--config") + 1]
+    script = _router_render_script(router)
+    template = Path(re.search(r"sed \S+ (\S+) > (\S+)", script).group(1))
+    assert re.search(r"sed \S+ (\S+) > (\S+)", script).group(2) == rendered
     mounts = [str(v).split(":") for v in router["volumes"]]
-    host = [Path(h) / inside.relative_to(c) for h, c, *_ in mounts if inside.is_relative_to(c)]
-    assert host, (inside, mounts)
-    assert (REPO_ROOT / host[0]).is_file(), host[0]
+    host = [Path(h) / template.relative_to(c) for h, c, *_ in mounts if template.is_relative_to(c)]
+    assert host, (template, mounts)
+    assert (REPO_ROOT / host[0]) == REPO_ROOT / "config" / "router-acl.json5"
+    assert router["environment"]["MADA_ROBOT"] == compose["x-service"]["environment"]["MADA_ROBOT"]
+
+
+def test_the_router_renders_the_acl_for_its_robot_like_mada_up(compose, tmp_path):
+    """The compose router's sed gives the same ACL as services.access.render_acl (used by `mada up
+    --realtime` and the ACL tests); a robot name that is not one key chunk is refused."""
+    from services.access import render_acl
+
+    script = _router_render_script(compose["services"]["router"])
+    script = script[: script.index("if [ -x /entrypoint.sh ]")]  # render only, start no router
+    out = tmp_path / "router-acl.json5"
+    script = script.replace("/config/router-acl.json5", str(REPO_ROOT / "config" / "router-acl.json5"))
+    script = script.replace("/tmp/router-acl.json5", str(out))
+
+    def render(robot: str) -> subprocess.CompletedProcess:
+        env = {"MADA_ROBOT": robot, "PATH": os.environ["PATH"]}
+        return subprocess.run(["sh", "-c", script, "router"], env=env, capture_output=True, text=True,
+                              timeout=30, check=False)
+
+    for robot in ("r-1_B", "robot"):
+        proc = render(robot)
+        assert proc.returncode == 0, proc.stderr
+        assert out.read_text() == render_acl(robot)
+        assert f'"mada/{robot}/cmd_vel"' in out.read_text() and "@ROBOT@" not in out.read_text()
+    for bad in ("", "a/b", "a*", "x" * 65, "a b"):
+        proc = render(bad)
+        assert proc.returncode == 2 and "MADA_ROBOT" in proc.stderr, (bad, proc.stderr)
 
 
 def test_every_json5_config_loads_in_zenoh():

@@ -13,9 +13,11 @@ happen.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -26,6 +28,7 @@ import zenoh
 from common import messages as m
 from common.errors import ConfigError
 from common.keys import Keys
+from services.access import render_acl
 from services.launcher import stop_processes
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
@@ -38,20 +41,29 @@ USERS = {
     )
 }
 DEADLINE_S = 10.0
+ROBOT = "acl"  # the robot the test router's ACL is rendered for
+
+
+@contextlib.contextmanager
+def _acl_router(folder: Path, robot: str = ROBOT):
+    """(endpoint, the router's own session) of a router with the committed ACL rendered for ``robot``;
+    one <user>.json5 credentials file per user in ``folder``. The router's own session is inside the
+    router: the access control applies to the sessions that connect to it, not to this one."""
+    users = folder / "zenoh_users.txt"
+    users.write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
+    endpoint = loopback_endpoint(free_tcp_port())
+    conf = zenoh.Config.from_json5(render_acl(robot, users))
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    for user, password in USERS.items():
+        _credentials(folder / f"{user}.json5", user, password)
+    with zenoh.open(conf) as session:
+        yield endpoint, session
 
 
 @pytest.fixture()
 def acl_router(tmp_path):
     """(endpoint, folder with one <user>.json5 credentials file per user) of a running ACL router."""
-    users = tmp_path / "zenoh_users.txt"
-    users.write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
-    endpoint = loopback_endpoint(free_tcp_port())
-    conf = zenoh.Config.from_file(str(ROUTER_ACL))
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(users)))
-    for user, password in USERS.items():
-        _credentials(tmp_path / f"{user}.json5", user, password)
-    with zenoh.open(conf):
+    with _acl_router(tmp_path) as (endpoint, _):
         yield endpoint, tmp_path
 
 
@@ -92,7 +104,7 @@ def test_the_committed_router_config_denies_by_default_and_requires_passwords():
 
 def test_only_the_follower_or_operator_reaches_the_simulator_on_cmd_vel(acl_router):
     endpoint, creds = acl_router
-    keys = Keys("acl")
+    keys = Keys(ROBOT)
     with (
         _node("simulator", keys, endpoint, creds / "simulator.json5") as sim,
         _node("perception", keys, endpoint, creds / "perception.json5") as per,
@@ -128,9 +140,57 @@ def test_only_the_follower_or_operator_reaches_the_simulator_on_cmd_vel(acl_rout
         assert 4 in steps and not {667, 668} & steps
 
 
+def test_a_follower_cannot_put_another_robots_cmd_vel(tmp_path):
+    """The ACL is rendered for one robot: its follower commands mada/<robot>/cmd_vel only, not
+    mada/<another robot>/cmd_vel, and its simulator cannot put another robot's pose. Heard by the
+    router's own session (inside the router: it hears every robot)."""
+    mine, other = Keys(ROBOT), Keys("other-robot")
+    heard: list[tuple[str, int]] = []  # (key, step) of every sample the router delivered
+    arrived = threading.Condition()
+
+    def on_sample(sample) -> None:
+        msg_type = m.CmdVel if str(sample.key_expr).endswith("cmd_vel") else m.Pose
+        with arrived:
+            heard.append((str(sample.key_expr), int(m.decode(sample.payload.to_bytes(), msg_type).step)))
+            arrived.notify_all()
+
+    def wait_heard(key: str, step: int, timeout_s: float) -> bool:
+        with arrived:
+            return arrived.wait_for(lambda: (key, step) in heard, timeout=timeout_s)
+
+    with _acl_router(tmp_path) as (endpoint, router):
+        subs = [router.declare_subscriber(k, on_sample) for k in (mine.cmd_vel, mine.pose, other.cmd_vel,
+                                                                    other.pose)]
+        try:
+            with (
+                _node("follower", mine, endpoint, tmp_path / "follower.json5") as fol,
+                _node("simulator", mine, endpoint, tmp_path / "simulator.json5") as sim,
+            ):
+                own = fol.publisher(mine.cmd_vel, msg_type=m.CmdVel)
+                # the follower's own command reaches the router (repeated until its routes are known)
+                deadline = time.monotonic() + DEADLINE_S
+                while not wait_heard(mine.cmd_vel, 0, 0.1) and time.monotonic() < deadline:
+                    own.put(_cmd(0))
+                own_pose = sim.publisher(mine.pose, msg_type=m.Pose)
+                while not wait_heard(mine.pose, 0, 0.1) and time.monotonic() < deadline:
+                    own_pose.put(_pose(0))
+                assert (mine.cmd_vel, 0) in heard and (mine.pose, 0) in heard, heard
+                fol.publisher(other.cmd_vel, msg_type=m.CmdVel).put(_cmd(666))  # denied
+                sim.publisher(other.pose, msg_type=m.Pose).put(_pose(13))  # denied
+                fol.session.put(other.cmd_vel, m.encode(_cmd(667)))  # denied, without a declared publisher
+                own.put(_cmd(1))  # allowed, after them on the same sessions: they were dropped, not late
+                own_pose.put(_pose(1))
+                assert wait_heard(mine.cmd_vel, 1, DEADLINE_S) and wait_heard(mine.pose, 1, DEADLINE_S), heard
+                with arrived:
+                    assert [h for h in heard if h[0] not in (mine.cmd_vel, mine.pose)] == [], heard
+        finally:
+            for sub in subs:
+                sub.undeclare()
+
+
 def test_only_the_robot_side_may_put_scans_and_poses(acl_router):
     endpoint, creds = acl_router
-    keys = Keys("acl")
+    keys = Keys(ROBOT)
     with (
         _node("perception", keys, endpoint, creds / "perception.json5") as per,
         _node("planner", keys, endpoint, creds / "planner.json5") as pla,
@@ -152,7 +212,7 @@ def test_only_the_robot_side_may_put_scans_and_poses(acl_router):
 
 def test_a_service_cannot_fake_the_planners_liveliness_token(acl_router):
     endpoint, creds = acl_router
-    keys = Keys("acl")
+    keys = Keys(ROBOT)
     with _node("follower", keys, endpoint, creds / "follower.json5") as fol:
         watch = fol.watch_liveliness()
         with Node("perception", keys, ZenohConfig(mode="client", connect=(endpoint,),
@@ -168,7 +228,7 @@ def test_a_service_cannot_fake_the_planners_liveliness_token(acl_router):
 
 def test_a_wrong_password_cannot_join(acl_router, tmp_path):
     endpoint, creds = acl_router
-    keys = Keys("acl")
+    keys = Keys(ROBOT)
     wrong = _credentials(tmp_path / "wrong.json5", "follower", "not-the-password")
     nobody = tmp_path / "nobody.json5"
     nobody.write_text("{}")
@@ -197,7 +257,7 @@ def test_a_wrong_password_cannot_join(acl_router, tmp_path):
 
 def test_the_lockstep_stack_runs_a_mission_through_the_acl_router(acl_router, tmp_path):
     endpoint, creds = acl_router
-    keys = Keys("acl-stack")
+    keys = Keys(ROBOT)
     out = tmp_path / "out"
     common = ["--robot", keys.robot, "--connect", endpoint, "--zenoh-mode", "client", "--no-rrd"]
     procs: dict[str, subprocess.Popen] = {}
@@ -257,7 +317,7 @@ def test_the_ros2dds_user_joins_gets_the_rviz_topics_and_may_not_forge_them(acl_
     what the mada bridge publishes for RViz, may not put on those keys itself; a wrong password
     for it cannot join."""
     endpoint, creds = acl_router
-    keys = Keys("acl")
+    keys = Keys(ROBOT)
     wrong = _credentials(tmp_path / "wrong-ros.json5", "ros2dds", "not-the-password")
     with pytest.raises(ConfigError, match="cannot open the zenoh session"):
         _node("ros2dds", keys, endpoint, wrong).open()
