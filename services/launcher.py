@@ -5,6 +5,10 @@ multicast), starts the simulator, perception, planner and follower services conn
 watches their liveliness tokens, waits for the simulator to finish the mission, then stops every
 process (SIGTERM, then SIGKILL after a grace period) and reports any service that died.
 
+With ``--realtime`` the router authenticates every session and applies the robot's ACL
+(services/access.py): per-run credentials in a private temporary folder, removed at the end, one
+user per service, the services its clients. Lockstep keeps the plain router and loopback peers.
+
 With ``--state-dir DIR`` (or ``MADA_STATE_DIR``) every service keeps its state in
 ``DIR/<mission_id>/`` (services/checkpoint.py). With ``--restart N`` (or ``MADA_RESTART=N``) a
 service that dies is started again with the same options, up to N times per service, and
@@ -28,9 +32,10 @@ from pathlib import Path
 
 from common.errors import UserInputError
 from common.keys import Keys
+from services.access import RunAccess
 from services.cpu_latency import ENV, CpuLatencyHold, parse_latency
 from services.output_files import OutLock, check_writable
-from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
+from services.runtime import Node, free_tcp_port, loopback_endpoint
 
 SERVICES = ("perception", "planner", "follower", "simulator")  # the simulator last: it waits for the others
 
@@ -144,10 +149,9 @@ def _run_up(args: argparse.Namespace) -> UpResult:
     endpoint = loopback_endpoint(port)
     robot = args.robot
     restart_max, state_dir, default_state = restart_settings(args)
-    # every service listens on loopback only (zenoh's default, tcp/[::]:0, is every interface):
-    # the peers gossip these locators and connect to each other directly
-    common = ["--robot", robot, "--connect", endpoint, "--listen", loopback_endpoint(0),
-              "--recordings", str(args.recordings)]
+    # how the services join (services/access.py): lockstep peers listening on loopback only; in
+    # real time clients of a router with the robot's ACL, each with its own per-run user
+    common = ["--robot", robot, "--connect", endpoint, "--recordings", str(args.recordings)]
     if args.no_rrd:
         common.append("--no-rrd")
     if getattr(args, "realtime", False):
@@ -160,11 +164,11 @@ def _run_up(args: argparse.Namespace) -> UpResult:
     died: list[str] = []
     lost: list[str] = []
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    router_cfg = ZenohConfig(mode="router", listen=(endpoint,))
-    with Node("launcher", Keys(robot), router_cfg) as node:
+    access = RunAccess(robot, SERVICES, protected=getattr(args, "realtime", False))
+    with access, Node("launcher", Keys(robot), access.router_config(endpoint)) as node:
         watch = node.watch_liveliness()
         for name in SERVICES:
-            argv = [sys.executable, "-m", f"services.{name}", *common]
+            argv = [sys.executable, "-m", f"services.{name}", *common, *access.service_argv(name)]
             if name == "simulator":
                 argv += [*mission_argv(args), "--mission-id", mission_id, "--out", str(args.out)]
             if name == "planner":

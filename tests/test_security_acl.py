@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
+import re
 import subprocess
 import sys
 import threading
@@ -346,3 +348,72 @@ def test_the_ros2dds_user_joins_gets_the_rviz_topics_and_may_not_forge_them(acl_
         sub.undeclare()
         mine.undeclare()
         put.undeclare()
+
+
+def test_mada_up_realtime_ignores_a_local_client_without_credentials(tmp_path):
+    """`mada up --realtime`: its router authenticates every session and applies the robot's ACL.
+    A local process without credentials, as a client or as a peer, floods cmd_vel with "turn on
+    the spot at full rate" for the whole mission: the robot does not obey (it drives its own
+    paths). The per-run credentials are in a private folder (0700, files 0600), removed at the end."""
+    robot = f"rt-acl-{os.getpid()}"
+    keys = Keys(robot)
+    out, tmp = tmp_path / "out", tmp_path / "tmp"
+    tmp.mkdir()
+    log = tmp_path / "up.log"
+    argv = [sys.executable, "-m", "services.cli", "up", "--realtime", "--map", "small", "--seed", "1",
+            "--max-time", "12", "--robot", robot, "--no-rrd", "--out", str(out)]
+    attackers: list[Node] = []
+    refused: list[str] = []
+    with log.open("w") as f:
+        up = subprocess.Popen(argv, cwd=REPO_ROOT, stdout=f, stderr=subprocess.STDOUT,
+                              env=dict(os.environ, TMPDIR=str(tmp)))
+    try:
+        endpoint = _wait_endpoint(up, log)
+        private = {str(p.relative_to(tmp)): p.stat().st_mode & 0o777 for p in tmp.rglob("*")}
+        for mode in ("client", "peer"):
+            node = Node(f"intruder-{mode}", keys, ZenohConfig(mode=mode, connect=(endpoint,)), announce=False)
+            try:
+                node.open()
+            except ConfigError:
+                refused.append(mode)
+                continue
+            attackers.append(node)
+        spin = [a.publisher(keys.cmd_vel, msg_type=m.CmdVel) for a in attackers]
+        step, rate = 0, threading.Event()
+        while up.poll() is None:  # until the mission is over
+            step += 1
+            for pub in spin:
+                pub.put(m.CmdVel(stamp_s=0.1 * step, step=step, v_mps=0.0, w_rps=1.5))
+            rate.wait(0.005)  # the attack's rate (200 Hz, above the follower's 10 Hz), not a synchronisation
+        up.wait(timeout=120)
+    finally:
+        for a in attackers:
+            a.close()
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+    text = log.read_text()
+    assert up.returncode == 0, text
+    summary = json.loads((out / "summary.json").read_text())
+    traj = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    turned = float(np.sum(np.diff(np.unwrap(traj[:, 3]))))  # left turn in total, rad
+    # obeyed, the robot turns on the spot (1.5 rad/s, 12 s): it drove its own paths instead
+    assert summary["path_length_m"] > 0.5 and turned < 2 * np.pi, (summary, turned)
+    assert refused[:1] == ["client"], refused  # a client without a password cannot even open
+    folders = [name for name in private if "/" not in name]
+    assert len(folders) == 1 and private[folders[0]] == 0o700, private  # the per-run credentials
+    assert {mode for name, mode in private.items() if "/" in name} == {0o600}, private
+    assert list(tmp.iterdir()) == []  # removed at the end
+
+
+def _wait_endpoint(up: subprocess.Popen, log: Path, timeout_s: float = 60.0) -> str:
+    """The router endpoint `mada up` prints ("mada up: mission <id> on tcp/127.0.0.1:<port>; ...")."""
+    deadline = time.monotonic() + timeout_s
+    pattern = re.compile(r" on (tcp/127\.0\.0\.1:\d+)")
+    wait = threading.Event()
+    while time.monotonic() < deadline and up.poll() is None:
+        found = pattern.search(log.read_text())
+        if found:
+            return found.group(1)
+        wait.wait(0.05)  # polling the log file, up to the deadline
+    raise AssertionError(f"mada up printed no endpoint: {log.read_text()}")
