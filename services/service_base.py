@@ -248,9 +248,10 @@ def refuse_step(node: Node, inputs, key: str, k: int, why: str) -> None:
 
 
 def open_service_recording(
-    args: argparse.Namespace, mission_id: str, service: str, *, resumed_at: int | None = None
+    args: argparse.Namespace, mission_id: str, service: str, *, resumed_at: int | None = None, mission=None
 ):
-    """The service's Rerun recording (file or viewer), or None with --no-rrd.
+    """The service's Rerun recording (file or viewer), or None with --no-rrd; ``mission`` (the
+    MissionConfig) becomes its properties and name.
 
     A service resumed after step k writes ``<service>.resumed-<k>.rrd`` beside the recording of
     the process that died, which stays as it was (readable, up to what it had flushed).
@@ -265,7 +266,7 @@ def open_service_recording(
     while resumed_at is not None and out_dir is not None and (out_dir / f"{name}.rrd").exists():
         n += 1  # resumed twice after the same step: never overwrite a recording
         name = f"{service}.resumed-{resumed_at}-{n}"
-    return open_recording(mission_id, service=name, out_dir=out_dir, connect=args.viewer)
+    return open_recording(mission_id, service=name, out_dir=out_dir, connect=args.viewer, mission=mission)
 
 
 HEARTBEAT_ENV = "MADA_HEARTBEAT"  # file a service rewrites every HEARTBEAT_PERIOD_S while healthy

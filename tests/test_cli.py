@@ -31,7 +31,8 @@ SUMMARY_FIELDS = (
 )
 END_REASONS = {"complete", "collision", "timeout", "stuck"}
 RRD_ENTITIES = (
-    "/world/map", "/world/robot", "/world/planner/path", "/metrics/monitored_ratio", "/world/scan",
+    "/world/map", "/world/robot", "/world/planner/path", "/metrics/monitored_ratio",
+    "/world/robot/laser/scan",
 )
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -497,7 +497,7 @@ def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission
     pub_scan = node.publisher(keys.scan, msg_type=m.Scan)
     pub_end = node.publisher(keys.sim_status, msg_type=m.MissionStatus, history=1)
     log = None
-    rec = open_service_recording(args, mission_id, NAME)
+    rec = open_service_recording(args, mission_id, NAME, mission=resolved)
     if rec is not None:
         from services.viz.rerun_log import MissionLogger
 

@@ -110,12 +110,13 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     node.announce()
 
     if args.realtime:
-        rec = open_service_recording(args, net.mission_id, NAME)
+        rec = open_service_recording(args, net.mission_id, NAME, mission=cfg)
         watch = node.watch_liveliness()  # a planner that dies (even SIGKILL) drops its token at once
         _run_realtime(args, cfg.dt_s, stage, pub_cmd, (pose_rx, path_rx, obs_rx), watch, end, stop, rec)
         return 0
     rec = open_service_recording(
-        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None
+        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None,
+        mission=cfg,
     )
     preview = None  # (step, command, undo token) of the latest preview
     while not stop.is_set() and end.peek() is None:
@@ -183,12 +184,9 @@ def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> 
 
 
 def _log_cmd(rec, cmd: m.CmdVel) -> None:
-    import rerun as rr
+    from services.viz.rerun_log import log_cmd
 
-    rec.set_time("step", sequence=cmd.step)
-    rec.set_time("sim_time", duration=cmd.stamp_s)
-    rec.log("metrics/cmd/v_mps", rr.Scalars(cmd.v_mps))
-    rec.log("metrics/cmd/w_rps", rr.Scalars(cmd.w_rps))
+    log_cmd(rec, cmd)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

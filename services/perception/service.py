@@ -40,7 +40,6 @@ CACHE_STEPS = 8  # outputs kept to answer a resent step
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--observed-every", type=int, default=10, help="log the observed overlay every N steps")
     add_state_options(p)
 
 
@@ -97,7 +96,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
     log = None
     rec = open_service_recording(
-        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None
+        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None,
+        mission=setup.cfg,
     )
     if rec is not None:
         from services.viz.rerun_log import MissionLogger
@@ -154,8 +154,6 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             log.set_time(k, out.obstacles.stamp_s)
             log.log_obstacles(out.obstacles)
             log.log_areas(out.areas)
-            if k % args.observed_every == 0:
-                log.log_observed(stage.observed.remaining)
         if store is not None and compute_s is not None:  # after publishing: the log already holds step k
             store.step_done(k, compute_s, lambda: state, node.log)
     if rec is not None:

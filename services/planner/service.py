@@ -48,6 +48,10 @@ def configure(p: argparse.ArgumentParser) -> None:
         default=None,
         help="write the mission picture (map, seen space, path, dynamic areas) here at the end",
     )
+    p.add_argument(
+        "--observed-every", type=int, default=10,
+        help="log the observed / unseen / discarded cells every N steps (a class image)",
+    )
     add_state_options(p)
 
 
@@ -133,10 +137,11 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
     log = None
     rec = open_service_recording(
-        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None
+        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None,
+        mission=setup.cfg,
     )
     if rec is not None:
-        from services.viz.rerun_log import MissionLogger
+        from services.viz.rerun_log import MissionLogger, cell_classes
 
         log = MissionLogger(rec, setup.scenario.grid)
         log.log_map(setup.plan)
@@ -207,6 +212,9 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         if log is not None and not joined.duplicate:
             log.set_time(k, out.status.stamp_s)
             log.log_planner(out.goal, out.path, out.status)
+            if k % args.observed_every == 0:
+                obs = stage.observed
+                log.log_cells(cell_classes(obs.target, obs.observed, obs.discarded))
         if store is not None and compute_s is not None:  # after publishing: the log already holds step k
             store.step_done(k, compute_s, lambda: state, node.log)
     if rec is not None:

@@ -164,7 +164,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
     log = None
     rec = open_service_recording(
-        args, mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None
+        args, mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None,
+        mission=resolved,
     )
     if rec is not None:
         from services.viz.rerun_log import MissionLogger
@@ -210,6 +211,9 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             detail=f"mission {mission_id} ended",
         )
     )
+    if log is not None:
+        log.set_time(side.sim.step_index, side.sim.time_s)
+        log.log_end(summary)
     if rec is not None:
         rec.flush()
     if store is not None:
