@@ -6,14 +6,19 @@
     mada bench     planning-cycle and whole-mission timings
     mada sweep     an experiment grid of missions: runs.jsonl, results.csv, box plots, report.md
 
-User errors (bad map, bad option) print one line on stderr and exit with code 2.
+User errors (bad map, bad option) print one line on stderr and exit with code 2; a mistyped
+command, choice or option comes with a suggestion. `mada` alone prints this usage.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import difflib
 import json
+import re
 import sys
+import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -21,12 +26,71 @@ from common.errors import UserInputError
 
 EXIT_USAGE = 2
 
+# The registries' names (common.planning.strategies.STRATEGIES, common.follower.FOLLOWERS), spelled
+# here so that `mada --help` does not import the planners; tests/test_cli.py checks they agree.
+STRATEGY_NAMES = ("mada", "madp", "greedy", "m-sfmm", "mada-sfmm", "cbdb", "dd")
+FOLLOWER_NAMES = ("paper", "dwa")
+MEMORY_MODES = ("keep_all", "forget_empty_areas", "forget_all", "forget_in_sight")  # common.mission.config
+# a running viewer's default address (`rerun` with no arguments listens there)
+VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def version_text() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    def v(name: str) -> str:
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return "not installed"
+
+    py = ".".join(str(x) for x in sys.version_info[:3])
+    return f"mada {v('mada')} (rerun-sdk {v('rerun-sdk')}, eclipse-zenoh {v('eclipse-zenoh')}, Python {py})"
+
+
+def suggestion(message: str, parser: argparse.ArgumentParser | None = None) -> str:
+    """'; did you mean ...?' for argparse's invalid-choice and unknown-option messages, else ''."""
+    m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+    if m:
+        choices = re.findall(r"'([^']*)'", m.group(2)) or [c.strip() for c in m.group(2).split(",")]
+        close = difflib.get_close_matches(m.group(1), choices, n=1, cutoff=0.5)
+        return f"; did you mean {close[0]!r}?" if close else ""
+    m = re.search(r"unrecognized arguments: (.*)", message)
+    if m and parser is not None:
+        parsers = [parser]
+        for a in parser._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                parsers += list(a.choices.values())  # `mada mission --seeed`: the top parser reports it
+        options = sorted({o for q in parsers for a in q._actions for o in a.option_strings if o[:2] == "--"})
+        for word in m.group(1).split():
+            close = difflib.get_close_matches(word.split("=")[0], options, n=1, cutoff=0.6)
+            if close:
+                return f"; did you mean {close[0]!r}?"
+    return ""
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the description's layout; shows each option's default (when it has one worth showing)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        nothing = action.default is None or action.default is False or action.default == argparse.SUPPRESS
+        if "%(default)" in text or "default:" in text or nothing:
+            return text
+        if action.option_strings and action.nargs != 0:
+            return f"{text} (default: %(default)s)"
+        return text
+
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (no usage dump) and exit code 2."""
+    """argparse with one-line errors (no usage dump), a suggestion for a mistyped word, exit code 2."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.stderr.write(f"{self.prog}: error: {message}{suggestion(message, self)}\n")
         raise SystemExit(EXIT_USAGE)
 
 
@@ -91,29 +155,60 @@ def add_restart_options(p: argparse.ArgumentParser) -> None:
 def add_mission_options(p: argparse.ArgumentParser) -> None:
     """The options shared by `mada mission`, `mada up` and the services."""
     p.add_argument(
-        "--map", default="small", help="small | large | PATH.toml (scenario) | PATH.yaml (ROS map)"
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE.toml",
+        help="mission parameters from a TOML file, with the keys of a sweep's [base] (MissionConfig "
+        "fields: map, strategy, seed, max_time_s, o_th, ...); options given on the command line win",
     )
-    p.add_argument("--strategy", default="mada", help="planning strategy (default: mada)")
-    p.add_argument("--follower", default="paper", help="path follower (default: paper)")
+    p.add_argument(
+        "--map", default="small",
+        help="small | large | PATH.toml (scenario, see docs/scenarios.md) | PATH.yaml (ROS map)",
+    )
+    p.add_argument(
+        "--strategy", default="mada", choices=STRATEGY_NAMES,
+        help="planning strategy: mada (the paper's method), madp (MADA with whole partitions as "
+        "dynamic areas), greedy (nearest unseen cell, no dynamic areas), m-sfmm / mada-sfmm "
+        "(social FMM, Sec. 8.4.2), cbdb (Sec. 8.4.1), dd (Dijkstra + DWA, Sec. 8.3.2)",
+    )
+    p.add_argument(
+        "--follower", default="paper", choices=FOLLOWER_NAMES,
+        help="path follower: paper (Alg. 4-5) or dwa (dynamic window)",
+    )
     p.add_argument(
         "--obstacles",
         type=_non_negative_int,
         default=None,
+        metavar="N",
         help="number of people (default: the scenario's non-dense preset)",
     )
-    p.add_argument("--obstacle-speed", choices=("slow", "fast"), default="slow")
-    p.add_argument("--seed", type=_non_negative_int, default=0)
-    p.add_argument("--max-time", type=_positive_float, default=600.0, help="time limit, simulated seconds")
-    p.add_argument("--o-th", type=_fraction, default=0.10, help="occupancy threshold O_th as a fraction")
-    p.add_argument("--safety-factor", type=float, default=1.5, help="safety distance in robot radii")
+    p.add_argument(
+        "--obstacle-speed", choices=("slow", "fast"), default="slow",
+        help="people's speed: slow (a third of the robot's) or fast (the robot's), Sec. 8.1.2",
+    )
+    p.add_argument("--seed", type=_non_negative_int, default=0, metavar="N",
+                   help="seeds the people and their placement")
+    p.add_argument("--max-time", type=_positive_float, default=600.0, metavar="S",
+                   help="time limit, simulated seconds")
+    p.add_argument("--o-th", type=_fraction, default=0.10, metavar="F",
+                   help="occupancy threshold O_th as a fraction (Sec. 7.2.2)")
+    p.add_argument("--safety-factor", type=float, default=1.5, metavar="K",
+                   help="safety distance in robot radii (Sec. 8.2.3)")
     p.add_argument(
         "--memory-mode",
         default="forget_empty_areas",
-        choices=("keep_all", "forget_empty_areas", "forget_all", "forget_in_sight"),
+        choices=MEMORY_MODES,
+        help="what the robot remembers of the dynamic areas out of sight (Sec. 8.2.4)",
     )
-    p.add_argument("--projection", type=float, default=0.0, help="obstacle motion projection horizon, s")
-    p.add_argument("--visibility", type=_positive_float, default=None, help="monitoring range r_v, m")
-    p.add_argument("--start", default=None, help="robot start x,y[,yaw] in map metres")
+    p.add_argument("--projection", type=float, default=0.0, metavar="S",
+                   help="obstacle motion projection horizon, seconds; 0 = off (Sec. 8.3.1)")
+    p.add_argument("--visibility", type=_positive_float, default=None, metavar="M",
+                   help="monitoring range r_v, metres (default: the scenario's)")
+    p.add_argument(
+        "--start", default=None, metavar="X,Y[,YAW]",
+        help="robot start x,y[,yaw] in map metres (default: the scenario's)",
+    )
     p.add_argument(
         "--fmm-corridor",
         action="store_true",
@@ -144,19 +239,96 @@ def mission_config_from_args(args: argparse.Namespace):
         visibility_range_m=args.visibility,
         start=start,
         fmm_corridor=args.fmm_corridor,
+        **config_extra(args),
     )
 
 
+# -- --config FILE.toml ---------------------------------------------------------------------------
+# MissionConfig field -> the option's dest, for the fields that have an option
+_OPTION_OF = {
+    "map": "map", "strategy": "strategy", "follower": "follower", "obstacles": "obstacles",
+    "obstacle_speed": "obstacle_speed", "seed": "seed", "max_time_s": "max_time", "o_th": "o_th",
+    "safety_factor": "safety_factor", "memory_mode": "memory_mode", "projection_s": "projection",
+    "visibility_range_m": "visibility", "start": "start", "fmm_corridor": "fmm_corridor",
+}
+
+
+def read_config_file(path: Path) -> dict:
+    """The mission table of a ``--config`` file: top-level MissionConfig keys, or a ``[base]`` table."""
+    from common.errors import ConfigError
+    from common.mission.config import MissionConfig
+
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"--config {path}: no such file") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"--config {path}: not a readable TOML file ({exc})") from None
+    if set(data) == {"base"} or ("base" in data and isinstance(data["base"], dict) and "grid" in data):
+        data = data["base"]  # an experiment file: its shared mission
+    known = {f.name for f in dataclasses.fields(MissionConfig)} - {"robot"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        close = difflib.get_close_matches(unknown[0], sorted(known), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ConfigError(f"--config {path}: unknown key(s) {', '.join(unknown)}{hint}")
+    return data
+
+
+def config_defaults(path: Path) -> tuple[dict, dict]:
+    """(option defaults, MissionConfig fields without an option) of a ``--config`` file."""
+    from common.errors import ConfigError
+
+    data = read_config_file(path)
+    if isinstance(data.get("obstacles"), str):  # a preset name, as in sweeps: resolved on the map
+        from common.maps.scenario import load_scenario
+
+        presets = load_scenario(str(data.get("map", "small"))).obstacle_presets
+        if data["obstacles"] not in presets:
+            raise ConfigError(f"--config {path}: obstacles {data['obstacles']!r} is not a preset of the map "
+                              f"(presets: {', '.join(presets)})")
+        data["obstacles"] = int(presets[data["obstacles"]])
+    if isinstance(data.get("start"), list):
+        data["start"] = ",".join(str(v) for v in data["start"])
+    defaults = {_OPTION_OF[k]: v for k, v in data.items() if k in _OPTION_OF}
+    extra = {k: v for k, v in data.items() if k not in _OPTION_OF}
+    return defaults, extra
+
+
+def config_extra(args: argparse.Namespace) -> dict:
+    """The ``--config`` file's fields that have no option (dt_s, replan_period_s, ...)."""
+    if getattr(args, "config", None) is None:
+        return {}
+    if getattr(args, "config_extra", None) is None:
+        args.config_extra = config_defaults(args.config)[1]
+    return dict(args.config_extra)
+
+
+def add_viewer_options(p: argparse.ArgumentParser) -> None:
+    """A live view: stream to a running viewer (--connect [URL]) or start one (--spawn)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--connect", nargs="?", const=VIEWER_URL, default=None, metavar="URL",
+        help=f"stream to a running Rerun viewer (instead of .rrd files); URL is "
+        f"rerun+http://HOST:PORT/proxy, default {VIEWER_URL} (what `rerun` listens on)",
+    )
+    g.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream to it")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mada", description=__doc__.split("\n\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = _Parser(
+        prog="mada", description=__doc__.split("\n\nUser errors")[0],
+        epilog="`mada COMMAND --help` lists a command's options, their choices and defaults.",
+    )
+    parser.add_argument("--version", action="version", version=version_text())
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
 
     p = sub.add_parser("mission", help="run one mission in one process")
     add_mission_options(p)
     p.add_argument("--out", type=Path, default=Path("out/mission"), help="output folder")
     p.add_argument("--no-rrd", action="store_true", help="do not write mission.rrd")
-    p.add_argument("--connect", default=None, help="stream to a running Rerun viewer (gRPC URL)")
-    p.add_argument("--quiet", action="store_true", help="print only the summary path")
+    add_viewer_options(p)
+    p.add_argument("--quiet", action="store_true", help="no progress line; print only the summary path")
 
     p = sub.add_parser("up", help="run the mission as separate processes over Zenoh on loopback")
     add_mission_options(p)
@@ -166,6 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--recordings", type=Path, default=Path("recordings"), help="folder of the .rrd files")
     p.add_argument("--robot", default="robot", help="robot namespace of the keys")
     p.add_argument("--no-rrd", action="store_true", help="do not write recordings")
+    add_viewer_options(p)
+    p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--timeout", type=_positive_float, default=3600.0, help="wall-clock limit, seconds")
     p.add_argument(
         "--realtime",
@@ -182,8 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_restart_options(p)
 
     p = sub.add_parser("offline", help="draw the offline partition and graph of a map")
-    p.add_argument("--map", default="small")
-    p.add_argument("--out", type=Path, default=Path("out/offline"))
+    p.add_argument("--map", default="small", help="small | large | PATH.toml | PATH.yaml")
+    p.add_argument("--out", type=Path, default=Path("out/offline"), help="output folder")
 
     p = sub.add_parser("bench", help="measure planning-cycle and whole-mission timings")
     p.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
@@ -195,16 +369,42 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs", type=_non_negative_int, default=None, help="parallel missions (default: CPU count)"
     )
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/sweeps/<experiment>)")
-    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--executor", choices=("local", "dask"), default="local", help="where the missions run")
     p.add_argument("--scheduler", default=None, help="dask scheduler address, with --executor dask")
     p.add_argument(
         "--max-runs", type=_non_negative_int, default=None, help="only the first K runs (smoke tests)"
     )
+    p.add_argument("--quiet", action="store_true", help="no progress line")
     return parser
 
 
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """Parse; with ``--config FILE.toml`` the file's values become the defaults and argv is parsed
+    again, so that an option on the command line wins over the file."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "config", None) is not None:
+        defaults, extra = config_defaults(args.config)
+        sub = parser._subparsers._group_actions[0].choices[args.command]  # type: ignore[union-attr]
+        sub.set_defaults(**defaults)
+        args = parser.parse_args(argv)
+        args.config_extra = extra
+    return args
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        build_parser().print_help()
+        return EXIT_USAGE
+    try:
+        args = parse_args(argv)
+    except UserInputError as exc:
+        sys.stderr.write(f"mada: error: {exc}\n")
+        return EXIT_USAGE
+    if args.command is None:
+        build_parser().print_help()
+        return EXIT_USAGE
     try:
         if args.command == "mission":
             from services.mission_cmd import run_mission_command

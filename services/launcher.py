@@ -30,10 +30,12 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common import messages as m
 from common.errors import UserInputError
 from common.keys import Keys
 from services.access import RunAccess
 from services.cpu_latency import ENV, CpuLatencyHold, parse_latency
+from services.mission_cmd import live_viewer, viewer_command
 from services.output_files import OutLock, check_writable
 from services.runtime import Node, free_tcp_port, loopback_endpoint
 
@@ -100,6 +102,8 @@ def mission_argv(args: argparse.Namespace) -> list[str]:
         out += ["--visibility", str(args.visibility)]
     if args.start is not None:
         out += ["--start", args.start]
+    if getattr(args, "config", None) is not None:
+        out += ["--config", str(args.config)]  # its fields without an option (the rest is above)
     return out
 
 
@@ -158,6 +162,9 @@ def _run_up(args: argparse.Namespace) -> UpResult:
         common.append("--realtime")
     if state_dir is not None:
         common += ["--state-dir", str(state_dir)]
+    viewer = live_viewer(args)  # --connect URL / --spawn: every service streams to one viewer
+    if viewer:
+        common += ["--viewer", viewer]
     procs: dict[str, subprocess.Popen] = {}
     argvs: dict[str, list[str]] = {}
     restarted: dict[str, int] = {}
@@ -176,12 +183,16 @@ def _run_up(args: argparse.Namespace) -> UpResult:
             argvs[name] = argv
             procs[name] = subprocess.Popen(argv, env=env)
         print(f"mada up: mission {mission_id} on {endpoint}; services {', '.join(SERVICES)}", flush=True)
+        progress = None if getattr(args, "quiet", False) else _UpProgress(node, args.max_time, mission_id)
+        ended = node.latest(node.keys.sim_status, m.MissionStatus, history=True)
         seen_alive: set[str] = set()
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
             sim = procs["simulator"]
             if sim.poll() == 0:
                 break  # the mission is over
+            if progress is not None:
+                progress.poll()
             alive = watch.alive()
             seen_alive |= set(alive) & set(SERVICES)
             for name, p in list(procs.items()):
@@ -202,13 +213,16 @@ def _run_up(args: argparse.Namespace) -> UpResult:
                 break
             for name in sorted(seen_alive - set(alive) - set(lost)):
                 lost.append(name)
-                print(f"mada up: service {name} lost its liveliness token", file=sys.stderr, flush=True)
+                if ended.peek() is None:  # after the end of the mission the services stop: no news
+                    print(f"mada up: service {name} lost its liveliness token", file=sys.stderr, flush=True)
             if died and not getattr(args, "realtime", False):
                 # lockstep cannot go on without every stage: stop now rather than at the step timeout
                 print(f"mada up: stopping the mission: {', '.join(died)} died", file=sys.stderr, flush=True)
                 break
             watch.wait_for(lambda a, ref=frozenset(alive): a != ref, timeout_s=0.2)
         sim = procs["simulator"]
+        if progress is not None:
+            progress.close()
         if sim.poll() is None:
             print(f"mada up: the mission did not end within {args.timeout:.0f} s; stopping", file=sys.stderr)
         stop_processes(procs.values())
@@ -223,6 +237,30 @@ def _run_up(args: argparse.Namespace) -> UpResult:
     if code == 0 and default_state and state_dir is not None:
         shutil.rmtree(state_dir / mission_id, ignore_errors=True)  # the mission ended: nothing to resume
     return UpResult(code, summary, died, mission_id, args.recordings / mission_id, restarted)
+
+
+class _UpProgress:
+    """The progress line of `mada up`, from the planner's mission status (simulated time, share)."""
+
+    def __init__(self, node: Node, max_time_s: float, mission_id: str) -> None:
+        from services.progress import MissionProgress
+
+        self._rx = node.latest(node.keys.mission_status, m.MissionStatus)
+        # a line every 10 %, not one redrawn in place: the services write to the same terminal
+        self._bar = MissionProgress(max_time_s, label=f"mission {mission_id}", interactive=False)
+        self._started = False
+
+    def poll(self) -> None:
+        status = self._rx.peek()
+        if status is not None:
+            if not self._started:  # the rate is of the mission, not of the services' start-up
+                self._started = True
+                self._bar.restart()
+            self._bar.update(status.stamp_s, status.monitored_ratio)
+
+    def close(self) -> None:
+        self.poll()
+        self._bar.close()
 
 
 def stop_processes(procs, grace_s: float = 10.0) -> None:
@@ -245,9 +283,17 @@ def run_up_command(args: argparse.Namespace) -> int:
 
     result = run_up(args)
     if result.summary is not None:
+        if not getattr(args, "quiet", False):
+            from services.progress import end_line
+
+            print(end_line(result.summary), file=sys.stderr, flush=True)
         print_summary(result.summary, out=args.out)
         if not args.no_rrd:
-            print(f"recordings: {result.recordings}/*.rrd  (open with: rerun {result.recordings}/*.rrd)")
+            if getattr(args, "connect", None) or getattr(args, "spawn", False):
+                print("recordings: streamed to the viewer")
+            else:
+                rrd = f"{result.recordings}/*.rrd"
+                print(f"recordings: {rrd}  (open with: {viewer_command(rrd)})")
     if result.restarted:
         again = ", ".join(f"{name} ({n}x)" for name, n in sorted(result.restarted.items()))
         print(f"mada up: services restarted: {again}", file=sys.stderr)

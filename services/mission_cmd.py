@@ -60,23 +60,58 @@ def write_trajectory(trajectory: np.ndarray, path: Path) -> None:
     write_atomic(path, buf.getvalue())
 
 
+def viewer_command(*paths: str) -> str:
+    """The command that opens recordings: the venv's `rerun` (installed with the project)."""
+    import shutil
+    import sys
+
+    exe = Path(sys.executable).with_name("rerun")
+    rerun = str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
+    return " ".join([rerun, *paths])
+
+
+def live_viewer(args: argparse.Namespace) -> str | None:
+    """The viewer URL of ``--connect [URL]``, or of the viewer ``--spawn`` starts; None for files."""
+    if getattr(args, "spawn", False):
+        import sys
+
+        import rerun as rr
+
+        from services.cli import VIEWER_URL
+
+        exe = Path(sys.executable).with_name("rerun")
+        rr.spawn(port=9876, connect=False, executable_path=str(exe) if exe.exists() else None)
+        return VIEWER_URL
+    return getattr(args, "connect", None)
+
+
 def run_mission_command(args: argparse.Namespace) -> int:
     from services.cli import mission_config_from_args, print_summary
 
     cfg = mission_config_from_args(args)
     prepare_out_dir(args.out)
-    observers = ()
-    if not args.no_rrd or args.connect:
+    observers: tuple = ()
+    viewer = live_viewer(args)
+    if not args.no_rrd or viewer:
         from services.viz.mission_observer import RerunMissionObserver
 
-        rrd = None if args.connect else args.out / "mission.rrd"
-        observers = (RerunMissionObserver(rrd, connect=args.connect),)
+        rrd = None if viewer else args.out / "mission.rrd"
+        observers = (RerunMissionObserver(rrd, connect=viewer),)
+    if not args.quiet:
+        from services.progress import MissionProgress, ProgressObserver
+
+        observers += (ProgressObserver(MissionProgress(cfg.max_time_s)),)
     result = run_mission(cfg, observers=observers)
     write_outputs(result, args.out)
     if args.quiet:
         print(args.out / "summary.json")
     else:
         print_summary(result.summary, out=args.out)
+        if viewer:
+            print(f"streamed to the viewer at {viewer}")
+        elif not args.no_rrd:
+            rrd = str(args.out / "mission.rrd")
+            print(f"recording: {rrd}  (open with: {viewer_command(rrd)})")
     return 0
 
 

@@ -336,7 +336,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("out/sweeps") / Path(args.experiment).stem
     outcome = run_sweep(
         args.experiment, out=out, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
-        max_runs=args.max_runs,
+        max_runs=args.max_runs, stream=None if getattr(args, "quiet", False) else sys.stderr,
     )
     if outcome.interrupted:
         sys.stderr.write(f"mada: sweep interrupted; rerun the same command to resume ({out / RUNS_FILE})\n")

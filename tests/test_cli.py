@@ -112,13 +112,12 @@ def test_mission_bad_input_is_one_line_exit_2(case, tmp_path, run_mada):
     "args, needle",
     [
         (["frobnicate"], "frobnicate"),
-        ([], "command"),
         (["offline", "--map", "{tmp}/nowhere.yaml"], "does not exist"),
         (["offline", "--map", "{bad_toml}"], "TOML"),
         (["offline", "--out", "{file}"], "output folder"),
         (["mission", "--out", "{file}/sub", "--max-time", "1"], "output folder"),
     ],
-    ids=["unknown subcommand", "no subcommand", "offline missing map", "offline bad toml",
+    ids=["unknown subcommand", "offline missing map", "offline bad toml",
          "offline out is a file", "mission out under a file"],
 )
 def test_other_bad_input_is_one_line_exit_2(args, needle, tmp_path, run_mada):
@@ -271,3 +270,75 @@ def test_real_ros_maps_run_a_short_mission(name, ros_maps_dir, tmp_path, run_mad
     assert s["steps"] >= 1 and (out / "summary.png").is_file()
     traj = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
     assert traj.shape == (s["steps"] + 1, 4)
+
+
+# -- a CLI that explains itself (issue 21) --------------------------------------------------------
+def test_version_names_mada_and_its_stack(run_mada):
+    proc = run_mada(["--version"], timeout_s=60)
+    assert proc.returncode == 0, proc.stderr
+    line = proc.stdout.strip()
+    assert line.startswith("mada 0.") and "rerun-sdk 0.41" in line and "eclipse-zenoh 1.10" in line, line
+
+
+def test_bare_mada_prints_usage(run_mada):
+    proc = run_mada([], timeout_s=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    for command in ("mission", "up", "offline", "bench", "sweep"):
+        assert command in proc.stdout, proc.stdout
+
+
+def test_mission_help_names_every_strategy_and_follower_with_defaults(run_mada):
+    from common.follower import FOLLOWERS
+    from common.planning.strategies import STRATEGIES
+    from services import cli
+
+    assert set(cli.STRATEGY_NAMES) == set(STRATEGIES) and set(cli.FOLLOWER_NAMES) == set(FOLLOWERS)
+    from common.mission.config import MEMORY_MODES
+
+    assert cli.MEMORY_MODES == MEMORY_MODES
+    text = " ".join(run_mada(["mission", "--help"], timeout_s=60).stdout.split())
+    for name in (*STRATEGIES, *FOLLOWERS, *MEMORY_MODES, "--config", "--connect", "--spawn"):
+        assert name in text, name
+    assert "(default: mada)" in text and "(default: paper)" in text and "(default: 600.0)" in text
+
+
+@pytest.mark.parametrize(
+    "args, hint",
+    [(["misson"], "did you mean 'mission'?"), (["mission", "--strategy", "mdaa"], "did you mean 'mada'?"),
+     (["mission", "--seeed", "3"], "did you mean '--seed'?"), (["up", "--follower", "dwaa"], "'dwa'")],
+    ids=["command", "choice", "option", "up choice"],
+)
+def test_a_mistyped_word_gets_a_suggestion(args, hint, run_mada):
+    line = assert_user_error(run_mada(args, timeout_s=60))
+    assert hint in line, line
+
+
+def test_config_file_sets_the_mission_and_options_win(tmp_path, run_mada):
+    cfg = tmp_path / "mission.toml"
+    cfg.write_text('map = "small"\nseed = 2\nmax_time_s = 3.0\nobstacles = "dense"\no_th = 0.2\n'
+                   'replan_period_s = 1.0\n')
+    out = tmp_path / "out"
+    proc = run_mada(["mission", "--config", cfg, "--seed", "4", "--no-rrd", "--out", out], timeout_s=120)
+    assert proc.returncode == 0, proc.stderr
+    s = _summary(out)
+    assert s["seed"] == 4 and s["mission_time_s"] <= 3.0 + 1e-9  # the option wins, the file sets the rest
+    assert s["o_th"] == 0.2 and s["obstacles"] == load_scenario("small").obstacle_presets["dense"]
+    from services.cli import mission_config_from_args, parse_args
+
+    args = parse_args(["up", "--config", str(cfg), "--max-time", "5"])
+    mission = mission_config_from_args(args)
+    assert mission.replan_period_s == 1.0 and mission.seed == 2 and mission.max_time_s == 5.0  # no option
+    assert "mission" in proc.stderr and "ETA" in proc.stderr  # the progress line (not a terminal: lines)
+    assert "monitored" in proc.stderr.splitlines()[-1]  # the end line
+    bad = tmp_path / "bad.toml"
+    bad.write_text("max_time = 3\n")
+    line = assert_user_error(run_mada(["mission", "--config", bad, "--no-rrd", "--out", out], timeout_s=60))
+    assert "max_time" in line and "max_time_s" in line, line  # unknown key, with a suggestion
+
+
+def test_format_progress():
+    from services.progress import format_progress
+
+    line = format_progress(sim_s=30.0, max_s=120.0, monitored=0.25, wall_s=10.0, label="mission x")
+    assert line.startswith("mission x:") and "30.0 / 120 s" in line and "25.0 %" in line
+    assert "3.0x real time" in line and "ETA 30 s" in line
