@@ -3,6 +3,7 @@ PYTHON ?= python3.11
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+DEMO_STAMP := $(VENV)/.installed-demo
 
 .PHONY: demo test lint bench clean secrets compose-check
 
@@ -10,13 +11,28 @@ $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 
+# `make test` needs the test extras; `make demo` only what a mission needs (no pip upgrade either)
 $(STAMP): $(BIN)/python pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
-	@touch $(STAMP)
+	@touch $(STAMP) $(DEMO_STAMP)
 
-demo: $(STAMP)
-	$(BIN)/mada up --out out/demo --recordings out/demo/recordings
+$(DEMO_STAMP): $(BIN)/python pyproject.toml constraints.txt
+	@echo "make demo: installing mada and its runtime dependencies into $(VENV) (about a minute)"
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -e .
+	@touch $(DEMO_STAMP)
+
+# The demo mission: `small` with its default crowd (10 slow people) and limit (600 s), seed 0: the
+# first seed, not a chosen one; four processes over Zenoh.
+DEMO_ARGS ?= --map small --seed 0
+demo: $(DEMO_STAMP)
+	$(BIN)/mada up $(DEMO_ARGS) --out out/demo --recordings out/demo/recordings
+	@echo
+	@echo "out/demo/summary.json   the mission's metrics"
+	@echo "out/demo/summary.png    the mission at a glance"
+	@echo "out/demo/trajectory.csv the robot's trajectory"
+	@echo "out/demo/recordings/    the Rerun recordings (one per process, one recording id)"
+	@echo "open them with:  $(BIN)/rerun out/demo/recordings/$$(ls -t out/demo/recordings | head -1)/*.rrd"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected" >&2; exit 1; fi; exit $$rc
