@@ -37,13 +37,19 @@ def write_outputs(result: MissionResult, out: Path) -> None:
         area_polygons=[np.asarray(a.polygon.exterior.coords) for a in per.areas],
         area_dense=[bool(a.dense) for a in per.areas],
         track_points_xy=np.vstack(tracks) if tracks else np.zeros((0, 2)),
+        collision_xy=result.trajectory[-1, 1:3] if s.get("collided") else None,
         title=(
             f"{s['map']} · {s['strategy']} · {s['obstacles']} {s['obstacle_speed']} people"
-            f" · seed {s['seed']}\n{s['end_reason']} · monitored {100 * s['monitored_ratio']:.1f} %"
+            f" · seed {s['seed']}\n{_END_WORDS.get(s['end_reason'], s['end_reason'])}"
+            f" · monitored {100 * s['monitored_ratio']:.1f} %"
             f" · path {s['path_length_m']:.1f} m · {s['mission_time_s']:.0f} s"
         ),
     )
     write_summary(result.summary, out)
+
+
+_END_WORDS = {"complete": "complete", "collision": "ended in a collision", "timeout": "time limit reached",
+              "stuck": "stopped: no progress"}
 
 
 def write_summary(summary: dict, out: Path) -> None:

@@ -66,3 +66,26 @@ def test_mission_figure_on_large_stays_well_under_the_planner_budget(large_setup
     # 772k cells: the float32 RGBA image is 12 MB, matplotlib's resampled copies ~45 MB; the float64
     # RGB image of before peaked at ~140 MB
     assert peak_mb < 100.0, f"mission figure peaked at {peak_mb:.0f} MB"
+
+
+def test_mission_figure_legend_names_every_layer_and_marks_the_collision(tmp_path, monkeypatch):
+    """A full legend (unseen, given up, seen, partition boundaries, walls), the collision marked, and
+    people never in the dense areas' red (issue 21)."""
+    setup = prepare_mission(MissionConfig(max_time_s=5.0))
+    shape = setup.target.shape
+    saved = {}
+    monkeypatch.setattr(figures, "_save", lambda fig, path: saved.update(fig=fig))
+    figures.mission_figure(
+        setup.plan, tmp_path / "summary.png", target=setup.target, observed=np.zeros(shape, bool),
+        discarded=np.zeros(shape, bool), trajectory_xy=np.array([[3.0, 2.0], [4.0, 2.5]]),
+        area_polygons=[np.array([[1, 1], [3, 1], [2, 3.0]])], area_dense=[True],
+        track_points_xy=np.array([[2.0, 2.0]]), title="t", collision_xy=np.array([4.0, 2.5]),
+    )
+    labels = [t.get_text() for t in saved["fig"].axes[0].get_legend().get_texts()]
+    for needle in ("not yet seen", "given up", "seen", "partition boundary", "wall", "collision",
+                   "dense area", "non-dense area", "people seen", "robot path"):
+        assert any(needle in label for label in labels), (needle, labels)
+    assert figures.PEOPLE_RGB != figures.DENSE_RGB
+    import matplotlib.pyplot as plt
+
+    plt.close(saved["fig"])

@@ -222,7 +222,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     if store is not None:
         store.close()
     if state.trace is not None:
-        state.trace.draw(setup, stage, args.figure)
+        final = end.peek()  # the simulator's end of the mission (its state is the end reason)
+        state.trace.draw(setup, stage, args.figure, collided=final is not None and final.state == "collision")
     return 0
 
 
@@ -239,7 +240,7 @@ class _Trace:
         self.people.append(obstacles.positions_xy[obstacles.visible])
         self.areas = areas
 
-    def draw(self, setup, stage: PlannerStage, path: Path) -> None:
+    def draw(self, setup, stage: PlannerStage, path: Path, *, collided: bool = False) -> None:
         from services.viz.figures import mission_figure
 
         areas = self.areas
@@ -253,6 +254,7 @@ class _Trace:
             area_polygons=list(areas.polygons) if areas is not None else [],
             area_dense=[bool(d) for d in areas.dense] if areas is not None else [],
             track_points_xy=np.vstack(self.people) if self.people else np.zeros((0, 2)),
+            collision_xy=self.poses[-1] if collided and self.poses else None,
             title=f"{setup.scenario.name} · {setup.cfg.strategy} · seen by the planner service · "
             f"monitored {100 * stage.observed.monitored_ratio:.1f} %",
         )

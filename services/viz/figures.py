@@ -10,10 +10,20 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.patches import Patch
 from matplotlib.patches import Polygon as MplPolygon
 
 from common.grid import GridMap
 from common.offline.plan import OfflinePlan
+
+# colours of the mission figure: people (purple) never share the dense areas' red
+UNSEEN_RGB = (0.55, 0.85, 0.55)
+DISCARDED_RGB = (0.9, 0.78, 0.4)
+BOUNDARY_RGB = (0.78, 0.78, 0.78)
+PEOPLE_RGB = (0.5, 0.15, 0.75)
+DENSE_RGB = (0.85, 0.05, 0.05)
+NON_DENSE_RGB = (1.0, 0.6, 0.0)
+COLLISION_RGB = (1.0, 0.85, 0.0)
 
 
 def _extent(grid: GridMap) -> tuple[float, float, float, float]:
@@ -83,14 +93,16 @@ def mission_figure(
     area_dense: list[bool],
     track_points_xy: np.ndarray,
     title: str,
+    collision_xy: np.ndarray | None = None,
 ) -> None:
+    """The mission at a glance; ``collision_xy`` marks where the robot hit a person."""
     grid = plan.grid
     img = _base_image(grid)
     unseen = target & ~observed
-    img[unseen, :3] = (0.55, 0.85, 0.55)  # unseen: green, as in the paper's figures
-    img[unseen & discarded, :3] = (0.85, 0.8, 0.45)  # discarded (occluded too long)
+    img[unseen, :3] = UNSEEN_RGB  # unseen: green, as in the paper's figures
+    img[unseen & discarded, :3] = DISCARDED_RGB  # given up by the planner (see summary.json)
     del unseen
-    img[_boundaries(plan.partitions.labels), :3] = (0.8, 0.8, 0.8)
+    img[_boundaries(plan.partitions.labels), :3] = BOUNDARY_RGB
     fig, ax = _figure(grid)
     ax.imshow(img, origin="lower", extent=_extent(grid), interpolation="nearest")
     if len(track_points_xy):
@@ -98,20 +110,32 @@ def mission_figure(
             track_points_xy[:, 0],
             track_points_xy[:, 1],
             s=1.5,
-            color=(0.85, 0.1, 0.1),
+            color=PEOPLE_RGB,
             alpha=0.5,
-            label="people seen (trajectories)",
+            label="people seen (their tracks)",
         )
     for poly, dense in zip(area_polygons, area_dense, strict=True):
-        colour = (0.85, 0.05, 0.05) if dense else (1.0, 0.6, 0.0)
+        colour = DENSE_RGB if dense else NON_DENSE_RGB
         ax.add_patch(MplPolygon(poly, closed=True, fill=False, ec=colour, lw=1.4))
     if len(trajectory_xy):
         ax.plot(trajectory_xy[:, 0], trajectory_xy[:, 1], color=(0.1, 0.2, 0.85), lw=1.3, label="robot path")
         ax.plot(*trajectory_xy[0], marker="s", color=(0.1, 0.2, 0.85), ms=7, label="start")
         ax.plot(*trajectory_xy[-1], marker="o", color=(0.1, 0.2, 0.85), ms=6, mfc="white", label="end")
-    ax.plot([], [], color=(0.85, 0.05, 0.05), label="dense dynamic area")
-    ax.plot([], [], color=(1.0, 0.6, 0.0), label="non-dense dynamic area")
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
+    if collision_xy is not None:
+        hit = np.asarray(collision_xy, dtype=np.float64).reshape(2)
+        ax.plot(*hit, marker="X", color=COLLISION_RGB, ms=13, mec="black", mew=0.8, ls="none", zorder=5,
+                label="collision with a person")
+    ax.plot([], [], color=DENSE_RGB, label="dense area (crowded: avoided or waited for)")
+    ax.plot([], [], color=NON_DENSE_RGB, label="non-dense area (people, passable)")
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [
+        Patch(facecolor=UNSEEN_RGB, edgecolor="none", label="not yet seen"),
+        Patch(facecolor=DISCARDED_RGB, edgecolor="none", label="given up (could not be seen)"),
+        Patch(facecolor="white", edgecolor="0.6", label="seen"),
+        plt.Line2D([], [], color=BOUNDARY_RGB, lw=2, label="partition boundary"),
+        Patch(facecolor=(0.15, 0.15, 0.15), label="wall / obstacle"),
+    ]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.9)
     ax.set_title(title, fontsize=9)
     _save(fig, path)
 
