@@ -336,7 +336,8 @@ class MissionLogger:
         for i in sorted(dense_ids - self._dense_ids):
             j = int(np.flatnonzero(areas.area_ids == i)[0])
             self.event(
-                f"area {i} turned dense: {areas.n_obstacles[j]} people, "
+                f"area {i} turned dense: {areas.n_obstacles[j]} "
+                f"{'person' if areas.n_obstacles[j] == 1 else 'people'}, "
                 f"{100 * areas.density[j]:.0f} % occupied",
                 rr.TextLogLevel.WARN,
             )
