@@ -152,8 +152,15 @@ def add_restart_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_mission_options(p: argparse.ArgumentParser) -> None:
-    """The options shared by `mada mission`, `mada up` and the services."""
+def add_mission_options(p: argparse.ArgumentParser, *, config_file: bool = True) -> None:
+    """The options shared by `mada mission`, `mada up` and the services. ``config_file=False`` leaves
+    out ``--config FILE.toml`` (the bridge's ``--config`` is a bridge TOML with a [mission] table)."""
+    if config_file:
+        _add_config_option(p)
+    _add_mission_fields(p)
+
+
+def _add_config_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--config",
         type=Path,
@@ -162,6 +169,9 @@ def add_mission_options(p: argparse.ArgumentParser) -> None:
         help="mission parameters from a TOML file, with the keys of a sweep's [base] (MissionConfig "
         "fields: map, strategy, seed, max_time_s, o_th, ...); options given on the command line win",
     )
+
+
+def _add_mission_fields(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--map", default="small",
         help="small | large | PATH.toml (scenario, see docs/scenarios.md) | PATH.yaml (ROS map)",
@@ -297,7 +307,7 @@ def config_defaults(path: Path) -> tuple[dict, dict]:
 
 def config_extra(args: argparse.Namespace) -> dict:
     """The ``--config`` file's fields that have no option (dt_s, replan_period_s, ...)."""
-    if getattr(args, "config", None) is None:
+    if getattr(args, "config", None) is None or getattr(args, "config_is_mission", True) is False:
         return {}
     if getattr(args, "config_extra", None) is None:
         args.config_extra = config_defaults(args.config)[1]

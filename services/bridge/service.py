@@ -221,8 +221,8 @@ def safe_command(now_s: float, *, running: bool, cmd: m.CmdVel | None, cmd_wall_
 def configure(p: argparse.ArgumentParser) -> None:
     from services.cli import add_mission_options
 
-    add_mission_options(p)
-    p.set_defaults(map=MAP_FROM_TOPIC)  # --map PATH.yaml for a map_server file
+    add_mission_options(p, config_file=False)  # --config is the bridge's own TOML, below
+    p.set_defaults(map=MAP_FROM_TOPIC, config_is_mission=False)  # --map PATH.yaml for a map_server file
     p.add_argument("--config", type=Path, default=None, help="bridge TOML file (options override it)")
     p.add_argument("--ros-prefix", default=None, help="zenoh-bridge-ros2dds namespace (default: none)")
     p.add_argument("--scan-topic", default=None, help="LaserScan topic (default: scan)")
