@@ -16,13 +16,20 @@ One call of `HighLevelPlanner.plan_goal` runs the four procedures of Sec. 7.1 in
   `monitoring_cost`); both sums run up the tree with vectorised pointer jumping.
 - 7.1.3 partition selection: p* = the first partition of b* (from the root) with reachable
   remaining cells.
-- 7.1.4 goal computation, Alg. 2: x_p when r_v >= d_max(p*) (and x_p is reachable and not tried);
-  otherwise p*'s remaining cells are grouped by 8-adjacency, groups below ``min_group_cells`` are
-  discarded as noise, the smallest group x* is taken and the goal is the C-space cell nearest to
-  the cell of x* with minimum D_r. D_r is computed only here, with a narrow band (see `_travel_time`).
-- eq. (5): at the goal, while its target cells remain, wait t_wait = wait_scale * d_max / v_max,
-  then discard the occluded target cells and pick a new goal.
+- 7.1.4 goal computation, Alg. 2: p*'s remaining cells are grouped by 8-adjacency and groups below
+  ``min_group_m2`` are discarded as noise. x_p when r_v >= d_max(p*), x_p sees some of the cells and
+  is reachable and not tried -- or a reachable pose nearer by D_r that sees every sample of what x_p
+  sees (`_xp_standpoint`); otherwise the smallest group first, its goal a *standpoint*: a reachable,
+  untried C-space cell that sees the group (`common.planning.standpoints`), of minimum D_r among those
+  seeing at least half as many of its samples as the best one (`_standpoint`). D_r is computed only
+  here, with a narrow band (`goal_geometry.travel_time_at`).
+- eq. (5): at an x_p goal the cells x_p cannot see are discarded; the cells in view are waited for up
+  to t_wait = wait_scale * d_max / v_max (those no person hides only for ``settle_s``), then
+  discarded. A standpoint waits the same way for the cells it sees.
+- everything left cut off from the tree: groups that a reachable pose sees (through gaps), then a
+  lookout on a dense area not yet watched (`_cut_off_goal`, `_lookout`); else "none_reachable".
 
+Why cells were discarded is counted in ``discarded_cells`` (``common.messages.DISCARD_REASONS``).
 Goals are sticky ("kept") while their target cells remain and they stay reachable, unless forced.
 """
 
@@ -479,7 +486,6 @@ class HighLevelPlanner:
         if noise.any():
             self._drop(flat[noise], "noise", rem_flat, discard, rem_count, reach_count, comp_ok)
             flat, gid = flat[~noise], gid[~noise]
-            sub = sub & ~np.isin(glab, np.flatnonzero(sizes < self._min_group_cells))
         if flat.size == 0:
             reach_count[p] = 0
             return None
