@@ -57,13 +57,22 @@ def suggestion(message: str, parser: argparse.ArgumentParser | None = None) -> s
         return f"; did you mean {close[0]!r}?" if close else ""
     m = re.search(r"unrecognized arguments: (.*)", message)
     if m and parser is not None:
-        parsers = [parser]
+        parsers = {"": parser}
         for a in parser._actions:
             if isinstance(a, argparse._SubParsersAction):
-                parsers += list(a.choices.values())  # `mada mission --seeed`: the top parser reports it
-        options = sorted({o for q in parsers for a in q._actions for o in a.option_strings if o[:2] == "--"})
+                parsers.update(a.choices)  # `mada mission --seeed`: the top parser reports it
+        owners: dict[str, list[str]] = {}
+        for name, q in parsers.items():
+            for a in q._actions:
+                for o in a.option_strings:
+                    if o[:2] == "--":
+                        owners.setdefault(o, []).append(name)
         for word in m.group(1).split():
-            close = difflib.get_close_matches(word.split("=")[0], options, n=1, cutoff=0.6)
+            option = word.split("=")[0]
+            if option in owners:  # a real option, of another command: say whose
+                names = ", ".join(f"'mada {n}'" if n else "'mada'" for n in owners[option])
+                return f"; {option} is an option of {names}"
+            close = difflib.get_close_matches(option, sorted(owners), n=1, cutoff=0.6)
             if close:
                 return f"; did you mean {close[0]!r}?"
     return ""

@@ -305,7 +305,8 @@ def test_mission_help_names_every_strategy_and_follower_with_defaults(run_mada):
 @pytest.mark.parametrize(
     "args, hint",
     [(["misson"], "did you mean 'mission'?"), (["mission", "--strategy", "mdaa"], "did you mean 'mada'?"),
-     (["mission", "--seeed", "3"], "did you mean '--seed'?"), (["up", "--follower", "dwaa"], "'dwa'")],
+     (["mission", "--seeed", "3"], "did you mean '--seed'?"), (["up", "--follower", "dwaa"], "'dwa'"),
+     (["mission", "--timeout", "9"], "--timeout is an option of 'mada up'")],
     ids=["command", "choice", "option", "up choice"],
 )
 def test_a_mistyped_word_gets_a_suggestion(args, hint, run_mada):
