@@ -307,7 +307,7 @@ def test_mission_help_names_every_strategy_and_follower_with_defaults(run_mada):
     [(["misson"], "did you mean 'mission'?"), (["mission", "--strategy", "mdaa"], "did you mean 'mada'?"),
      (["mission", "--seeed", "3"], "did you mean '--seed'?"), (["up", "--follower", "dwaa"], "'dwa'"),
      (["mission", "--timeout", "9"], "--timeout is an option of 'mada up'")],
-    ids=["command", "choice", "option", "up choice"],
+    ids=["command", "choice", "option", "up choice", "another command's option"],
 )
 def test_a_mistyped_word_gets_a_suggestion(args, hint, run_mada):
     line = assert_user_error(run_mada(args, timeout_s=60))
