@@ -17,7 +17,7 @@ from common.offline.plan import build_offline_plan, monitor_target
 from common.planning.cbdb import CbdbConfig, CbdbStrategy, blockages
 from common.planning.dijkstra import NEAR_WALL_SPEED, DdStrategy, dijkstra_distance_m
 from common.planning.fmm_path import plan_path
-from common.planning.high_level import GoalDecision
+from common.planning.goals import GoalDecision
 from common.planning.social import (
     MadaSfmmStrategy,
     MSfmmStrategy,

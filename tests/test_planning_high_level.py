@@ -15,12 +15,9 @@ from scipy.sparse.csgraph import dijkstra
 from common.errors import ConfigError
 from common.grid import GridMap
 from common.planning.goal_geometry import travel_time_at as _travel_time
-from common.planning.high_level import (
-    GoalDecision,
-    HighLevelConfig,
-    HighLevelPlanner,
-    monitoring_cost,
-)
+from common.planning.goals import GoalDecision, HighLevelConfig
+from common.planning.high_level import HighLevelPlanner
+from common.planning.partition_tree import monitoring_cost
 from common.planning.standpoints import StandpointConfig
 
 RES = 0.1
@@ -496,3 +493,46 @@ def test_a_nearer_pose_stands_in_for_x_p():
     assert d_far.goal_rc == (rr[best], cc[best]) and dr[d_far.goal_rc] <= dr[10, 20]
     d2 = hl.plan_goal(robot_xy=d1.goal_xy, remaining=remaining, speed=sp, now_s=1.0)
     assert d2.reason == "waiting" and not hl.tried_mask[10, 20] and hl.tried_mask[10, 2]
+
+
+# -- the order of the partitions (tour) and when a goal is due -------------------------------------
+def test_the_tour_goes_to_the_far_end_first_where_eq2_goes_next_door():
+    # six strips in a chain, robot in strip 2; strips 0, 3, 4 and 5 are unseen. Eq. (2) takes the
+    # cheapest branch (strip 3, next door) and must come back across the map for strip 0: 3 + 5
+    # strip widths; the tour does strip 0 first and sweeps 3-5 after: 2 + 5 widths
+    free, labels, pts = strips(w=61, n=6)
+    plan = make_plan(free, labels, pts)
+    lab = plan.partitions.labels
+    remaining = np.isin(lab, [0, 3, 4, 5])
+    robot = xy_of(plan, pts[2])
+    kw = dict(robot_xy=robot, remaining=remaining, speed=speed_of(plan), now_s=0.0)
+    branch = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=5.0, partition_order="branch"))
+    tour = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=5.0, partition_order="tour"))
+    assert branch.plan_goal(**kw).partition == 3
+    dec = tour.plan_goal(**kw)
+    assert dec.partition == 0 and dec.branch == (2, 1, 0)
+    with pytest.raises(ConfigError, match="partition_order"):
+        HighLevelConfig(visibility_range_m=5.0, partition_order="nearest")
+
+
+def test_a_goal_is_due_when_its_cells_are_seen_or_the_robot_arrives():
+    free, labels, pts = strips()
+    plan = make_plan(free, labels, pts)
+    lab = plan.partitions.labels
+    remaining = lab == 3
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=5.0), XP_ONLY)  # the goal is x_p
+    robot = xy_of(plan, pts[0])
+    assert not hl.goal_due(robot_xy=robot, remaining=remaining, now_s=0.0)  # no goal yet
+    dec = hl.plan_goal(robot_xy=robot, remaining=remaining, speed=speed_of(plan), now_s=0.0)
+    assert dec.partition == 3 and dec.goal_kind == "x_p"
+    assert not hl.goal_due(robot_xy=robot, remaining=remaining, now_s=0.5)
+    partly = remaining & (np.arange(free.shape[1])[None, :] < 37)
+    assert not hl.goal_due(robot_xy=robot, remaining=partly, now_s=0.5)  # some of its cells left
+    assert hl.goal_due(robot_xy=robot, remaining=np.zeros_like(remaining), now_s=0.5)  # all seen
+    assert hl.goal_due(robot_xy=dec.goal_xy, remaining=remaining, now_s=0.5)  # arrived
+    # at the goal with cells in view still unseen: the eq. (5) wait, due again once settled
+    at = hl.plan_goal(robot_xy=dec.goal_xy, remaining=remaining, speed=speed_of(plan), now_s=1.0)
+    assert at.reason == "waiting"
+    settle = hl.config.settle_s
+    assert not hl.goal_due(robot_xy=dec.goal_xy, remaining=remaining, now_s=1.0 + settle / 2)
+    assert hl.goal_due(robot_xy=dec.goal_xy, remaining=remaining, now_s=1.0 + settle)

@@ -40,14 +40,17 @@ class PaperFollowerConfig:
     safety_radii: float = 2.0  # safety distance to dynamic obstacles in robot radii (Alg. 4: 2R)
     search_window_m: float = 2.0  # the nearest path point is searched this far ahead of the last one, m
     clearance_saturation_m: float = 1.0  # clearances above this count as full speed (inf = paper), m
+    wall_saturation_m: float | None = 0.6  # wall clearance (d_so) counting as full speed; None = the above, m
 
     def __post_init__(self) -> None:
         for name in ("min_lookahead_m", "goal_tolerance_m", "safety_radii"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"follower {name} must be a number >= 0, got {value!r}")
-        for name in ("search_window_m", "clearance_saturation_m"):
+        for name in ("search_window_m", "clearance_saturation_m", "wall_saturation_m"):
             value = getattr(self, name)
+            if value is None and name == "wall_saturation_m":
+                continue
             if not (isinstance(value, (int, float)) and not math.isnan(value) and value > 0):
                 raise ConfigError(f"follower {name} must be a positive number, got {value!r}")
 
@@ -59,7 +62,12 @@ class PaperFollower:
         self, plan: Any, robot: RobotConfig, cfg: PaperFollowerConfig = PaperFollowerConfig()
     ) -> None:
         self._grid = plan.grid
+        # d_so scaled so that a wall ``wall_saturation_m`` away reads as ``clearance_saturation_m``:
+        # full speed at that wall clearance, while people still slow the robot from the saturation
+        wall = cfg.clearance_saturation_m if cfg.wall_saturation_m is None else cfg.wall_saturation_m
+        scale = 1.0 if wall == cfg.clearance_saturation_m else cfg.clearance_saturation_m / wall
         self._d_so = np.asarray(plan.d_so_m, dtype=np.float64)
+        self._d_so_speed = self._d_so * scale if scale != 1.0 else self._d_so
         self._robot = robot
         self._cfg = cfg
         self.last_destination_xy: np.ndarray | None = None  # x_dest of the last command (for logging)
@@ -74,6 +82,7 @@ class PaperFollower:
     def reset(self) -> None:
         self._path: np.ndarray | None = None
         self._path_dso = np.zeros(0)
+        self._path_dso_speed = self._path_dso
         self._arc_m = np.zeros(0)
         self._idx = 0
 
@@ -86,6 +95,10 @@ class PaperFollower:
         dso = np.zeros(path.shape[0])
         dso[inside] = self._d_so[rc[inside, 0], rc[inside, 1]]
         self._path_dso = dso
+        self._path_dso_speed = dso
+        if self._d_so_speed is not self._d_so:
+            self._path_dso_speed = np.zeros(path.shape[0])
+            self._path_dso_speed[inside] = self._d_so_speed[rc[inside, 0], rc[inside, 1]]
         self._arc_m = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
         self._idx = 0
 
@@ -126,11 +139,12 @@ class PaperFollower:
         j = min(max(j, j_min, i0), n - 1)
         # clearance ratio, lines 1 and 5 (distances capped at the saturation)
         sat = cfg.clearance_saturation_m
-        d_max = min(float(dso.max()), sat)
+        dso_v = self._path_dso_speed  # d_so for the speed (scaled by wall_saturation_m)
+        d_max = min(float(dso_v.max()), sat)
         if d_max < sat and tree is not None:
             d_do_all = tree.query(path)[0]
             d_max = min(max(d_max, float(d_do_all.max())), sat)
-        d_dest = min(float(dso[j]), float(d_do(slice(j, j + 1))[0]), sat)
+        d_dest = min(float(dso_v[j]), float(d_do(slice(j, j + 1))[0]), sat)
         ratio = 0.0 if d_max <= 0 else float(np.clip(d_dest / d_max, 0.0, 1.0))
         return j, ratio
 

@@ -25,7 +25,7 @@ from common.offline.plan import OfflinePlan
 from common.perception.visibility import ObservedMap
 from common.planning import fmm_path
 from common.planning.fmm_path import plan_path
-from common.planning.high_level import GoalDecision
+from common.planning.goals import GoalDecision
 from common.planning.strategies import StrategyConfig, WorldView, make_strategy
 
 _APPROACH_M = 0.5  # the path to the goal this much shorter than before counts as progress, metres
@@ -102,6 +102,11 @@ class PlannerStage:
         discarded = np.zeros(0, dtype=np.int64)
         replanned = False
         due = now - self._last_plan_s >= self._cfg.replan_period_s - 1e-9
+        if not due and self._state == "running" and len(self._path_xy):
+            # the goal's job done (arrived, its cells seen, a wait over): decide now, not at the period
+            due = self._strategy.goal_due(
+                robot_xy=robot.xy, remaining=self.observed.remaining_view, now_s=now
+            )
         if self._state == "running" and (due or new_dense or len(self._path_xy) == 0):
             # the world view only when planning: `remaining` is a copy of the whole grid
             obs_xy, obs_r = visible_obstacles(obstacles)

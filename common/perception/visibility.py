@@ -346,6 +346,13 @@ class ObservedMap:
         return self._remaining.copy()
 
     @property
+    def remaining_view(self) -> np.ndarray:
+        """Bool [H, W] read-only view of `remaining` (no copy: valid until the next update)."""
+        v = self._remaining.view()
+        v.setflags(write=False)
+        return v
+
+    @property
     def target_count(self) -> int:
         return self._n_target
 

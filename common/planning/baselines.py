@@ -41,7 +41,7 @@ from scipy import ndimage
 from common.errors import ConfigError
 from common.offline.plan import partition_of
 from common.planning.goal_geometry import source_cell
-from common.planning.high_level import GoalDecision, empty_decision
+from common.planning.goals import GoalDecision, empty_decision
 from common.planning.standpoints import StandpointConfig, TriedStandpoints
 from common.planning.strategies import MadaStrategy, StrategyConfig
 from common.planning.velocity_map import VelocityMapConfig, velocity_map
@@ -118,6 +118,15 @@ class GreedyStrategy:
     def reset(self) -> None:
         self._goal = None
         self._tried_discs.reset()
+
+    def goal_due(self, *, robot_xy, remaining: np.ndarray, now_s: float) -> bool:
+        """The goal's frontier cells were seen, or the robot arrived (the two ends `goal` checks)."""
+        g = self._goal
+        if g is None:
+            return False
+        if not np.asarray(remaining).ravel()[g.target_flat].any():
+            return True
+        return math.hypot(robot_xy[0] - g.xy[0], robot_xy[1] - g.xy[1]) <= self._cfg.goal_tolerance_m
 
     def velocity_map(self, view: WorldView) -> np.ndarray:
         """Eq. (6) with no dynamic area: the static speed, 0 on the inflated visible obstacles."""

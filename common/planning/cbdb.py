@@ -30,7 +30,7 @@ from scipy import ndimage
 
 from common.errors import ConfigError, PlanningError
 from common.planning.fmm_path import plan_path
-from common.planning.high_level import GoalDecision
+from common.planning.goals import GoalDecision
 from common.planning.strategies import MadaStrategy, StrategyConfig
 from common.planning.velocity_map import _disc_cells, velocity_map
 

@@ -4,18 +4,13 @@ One call of `HighLevelPlanner.plan_goal` runs the four procedures of Sec. 7.1 in
 
 - 7.1.1 tree computation: the robot's reach is the 4-connected component of ``speed > 0`` (the
   velocity map F of eq. (6)) holding the robot's cell; it is exactly the set of cells where the FMM
-  travel time D_r from the robot (``skfmm.travel_time``, zero speed masked, 4-neighbour stencil) is
-  finite, so it is found with one ``ndimage.label`` instead of a full FMM. A remaining cell is
-  reachable if its nearest C-space cell (``nearest_cspace_rc``) is. An edge (i, j) of G_P is kept
-  if some 4-adjacent pair of cells of i and j lies in that component, so a partition whose only way
-  in crosses a dense dynamic area (F = 0) drops out of the tree (Sec. 8.1.3). T_G = Dijkstra
-  (``scipy.sparse.csgraph.dijkstra``) from the robot's partition, edge cost d_ij / v_max.
-- 7.1.2 branch selection, eq. (2)-(4): a branch b_i is the tree path root..i for each partition i
-  with reachable remaining cells; c_t(b_i) (eq. 3) = Euclidean length of the x_p chain / v_max;
-  c_m(b_i) = sum of eq. (4) over the branch's partitions with remaining cells (repaired, see
-  `monitoring_cost`); both sums run up the tree with vectorised pointer jumping.
-- 7.1.3 partition selection: p* = the first partition of b* (from the root) with reachable
-  remaining cells.
+  travel time D_r from the robot is finite, so it is found with one ``ndimage.label`` instead of a
+  full FMM. A remaining cell is reachable if its nearest C-space cell (``nearest_cspace_rc``) is.
+  T_G over the edges of G_P that region crosses (`common.planning.partition_tree`).
+- 7.1.2-7.1.3 branch and partition: by default the next partition is the first stop of a short
+  open tour over the partitions with reachable remaining cells (`PartitionTree.tour`,
+  ``partition_order = "tour"``); ``"branch"`` is eq. (2)-(4) as written (`PartitionTree.select`:
+  p* = the first partition of b* with reachable remaining cells). See docs/paper-notes.md.
 - 7.1.4 goal computation, Alg. 2: p*'s remaining cells are grouped by 8-adjacency and groups below
   ``min_group_m2`` are discarded as noise. x_p when r_v >= d_max(p*), x_p sees some of the cells and
   is reachable and not tried -- or a reachable pose nearer by D_r that sees every sample of what x_p
@@ -30,115 +25,31 @@ One call of `HighLevelPlanner.plan_goal` runs the four procedures of Sec. 7.1 in
   lookout on a dense area not yet watched (`_cut_off_goal`, `_lookout`); else "none_reachable".
 
 Why cells were discarded is counted in ``discarded_cells`` (``common.messages.DISCARD_REASONS``).
-Goals are sticky ("kept") while their target cells remain and they stay reachable, unless forced.
+Goals are sticky ("kept") while their target cells remain and they stay reachable, unless forced;
+`goal_due` tells the caller, every step and cheaply, when a goal's job is done so that it plans then.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import ndimage, sparse
-from scipy.sparse.csgraph import dijkstra
+from scipy import ndimage
 
 from common.cells import nonzero_rc
-from common.errors import ConfigError
 from common.messages import DISCARD_REASONS
-from common.planning.goal_geometry import Occluders, source_cell, sum_to_root, travel_time_at
+from common.planning.goal_geometry import Occluders, source_cell, travel_time_at
+from common.planning.goals import GoalDecision, HighLevelConfig, _Goal, empty_decision
+from common.planning.partition_tree import PartitionTree
 from common.planning.standpoints import StandpointConfig, TriedStandpoints, Viewsheds
 
 if TYPE_CHECKING:
     from common.offline.plan import OfflinePlan
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+_EPS_S = 1e-9  # timers compare with this slack: stamps are sums of 0.1 s steps
 _LATTICE_M = 0.1  # spacing of the candidate standpoints tested for a group, metres
-
-
-@dataclass(frozen=True)
-class HighLevelConfig:
-    visibility_range_m: float  # r_v, sensor visibility range, metres (required)
-    v_max_mps: float = 0.5  # robot maximum linear speed for eq. (3)-(5), m/s
-    goal_tolerance_m: float = 0.3  # robot within this distance of the goal has arrived, metres
-    min_group_m2: float = 0.04  # unseen groups smaller than this are wall-corner noise: discarded, m^2
-    wait_scale: float = 2.0  # the factor 2 of eq. (5), dimensionless
-    settle_s: float = 1.0  # eq. (5) at a goal: after this long, cells no person hides are not waited for, s
-    cut_off_groups: int = 8  # groups tested per call for a pose seeing them when the tree reaches none
-
-    def __post_init__(self) -> None:
-        for name in ("visibility_range_m", "v_max_mps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"high_level.{name} must be a positive number, got {v!r}")
-        for name in ("goal_tolerance_m", "wait_scale", "settle_s", "min_group_m2"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"high_level.{name} must be a non-negative number, got {v!r}")
-        for name in ("cut_off_groups",):
-            g = getattr(self, name)
-            if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 1:
-                raise ConfigError(f"high_level.{name} must be an integer >= 1, got {g!r}")
-
-
-@dataclass(frozen=True, eq=False)
-class GoalDecision:
-    """The result of one `HighLevelPlanner.plan_goal` call."""
-
-    goal_xy: tuple[float, float] | None  # world metres of the goal cell centre; None without a goal
-    goal_rc: tuple[int, int] | None  # goal cell (row, col), a reachable C-space cell
-    partition: int | None  # p* (the goal's partition)
-    branch: tuple[int, ...]  # partition ids of b*, root .. end
-    branch_costs: np.ndarray | None  # float [P]: c_t + c_m of the branch ending at each partition (inf: none)
-    reason: str  # "new" | "kept" | "waiting" | "none_reachable" | "complete"
-    discard_mask: np.ndarray | None  # bool [H, W]: cells discarded by this call (caller applies them)
-    blocked_cells: int  # remaining cells that are unreachable now
-    t_wait_s: float | None = None  # eq. (5) waiting time, seconds, while waiting
-    goal_kind: str | None = None  # "x_p" (Alg. 2 line 2), "group" (lines 4-6) or "lookout" (a dense area)
-
-
-@dataclass
-class _Goal:
-    rc: tuple[int, int]
-    flat: int
-    xy: tuple[float, float]
-    partition: int
-    kind: str  # "x_p" | "group" | "lookout"
-    branch: tuple[int, ...]
-    branch_costs: np.ndarray
-    box: tuple[slice, slice]  # bbox of the target cells (absolute slices with start and stop)
-    target: np.ndarray | None  # bool mask in box for a group goal; None = live partition cells
-    wait_start_s: float | None = None
-    t_wait_s: float | None = None
-    wait_cells: np.ndarray | None = None  # flat indices waited for (eq. 5)
-    area_id: int = -1  # the dense area a lookout watches
-    xp_flat: int = -1  # an x_p goal's partition point (the goal may be a nearer pose standing in for it)
-
-
-def monitoring_cost(
-    *,
-    visibility_range_m: float,
-    v_max_mps: float,
-    unseen_cells: np.ndarray,
-    total_cells: np.ndarray,
-    d_min_m: np.ndarray,
-    d_max_m: np.ndarray,
-) -> np.ndarray:
-    """Eq. (4), repaired, per partition (vectorised); 0 where nothing is unseen.
-
-    c_m = 1 if r_v >= d_max, else max(1, (r_v / v_max) |x_ns|/|x_t| (d_min d_max / r_v^2 - 1)).
-    The printed formula is in metres (r_v times a ratio) while eq. (3) is in seconds: we divide by
-    v_max so the sum of eq. (2) is in seconds, and clamp at 1 (the cost of a partition seen from x_p),
-    because d_min d_max < r_v^2 makes the printed value negative.
-    """
-    r_v = float(visibility_range_m)
-    unseen = np.asarray(unseen_cells, dtype=np.float64)
-    frac = unseen / np.maximum(np.asarray(total_cells, dtype=np.float64), 1.0)
-    d_min = np.asarray(d_min_m, dtype=np.float64)
-    d_max = np.asarray(d_max_m, dtype=np.float64)
-    traverse = (r_v / float(v_max_mps)) * frac * (d_min / r_v * d_max / r_v - 1.0)
-    cost = np.where(r_v >= d_max, 1.0, np.maximum(1.0, traverse))
-    return np.where(unseen > 0, cost, 0.0)
 
 
 class HighLevelPlanner:
@@ -158,9 +69,6 @@ class HighLevelPlanner:
         self._in_partition = self._labels >= 0  # static: cells of some partition
         self._n = int(np.asarray(parts.points_rc).reshape(-1, 2).shape[0])
         self._points_rc = np.asarray(parts.points_rc, dtype=np.int64).reshape(-1, 2)
-        self._points_xy = np.asarray(parts.points_xy, dtype=np.float64).reshape(-1, 2)
-        self._cell_counts = np.asarray(parts.cell_counts, dtype=np.int64)
-        self._d_min = np.asarray(parts.d_min_m, dtype=np.float64)
         self._d_max = np.asarray(parts.d_max_m, dtype=np.float64)
         near = np.asarray(plan.nearest_cspace_rc, dtype=np.int64)
         self._near_flat = (near[..., 0] * w + near[..., 1]).ravel()
@@ -170,20 +78,9 @@ class HighLevelPlanner:
         self._boxes = ndimage.find_objects(self._labels + 1, max_label=self._n)
         self._full_box = (slice(0, h), slice(0, w))
         self._min_group_cells = max(1, math.ceil(cfg.min_group_m2 / self._res**2 - 1e-9))
-        edges = np.asarray(plan.graph.edges, dtype=np.int64).reshape(-1, 2)
-        self._edges = edges
-        self._edge_codes = np.minimum(edges[:, 0], edges[:, 1]) * max(self._n, 1) + np.maximum(
-            edges[:, 0], edges[:, 1]
+        self._partition_tree = PartitionTree(
+            plan, visibility_range_m=cfg.visibility_range_m, v_max_mps=cfg.v_max_mps
         )
-        self._edge_cost_s = np.maximum(np.asarray(plan.graph.d_ij_m, dtype=np.float64) / cfg.v_max_mps, 1e-12)
-        # 4-adjacent cell pairs on partition borders (static): the edge (i, j) they realise
-        fa = np.arange(h * w, dtype=np.int64).reshape(h, w)
-        pa = np.concatenate([fa[:, :-1].ravel(), fa[:-1, :].ravel()])
-        pb = np.concatenate([fa[:, 1:].ravel(), fa[1:, :].ravel()])
-        la, lb = self._labels_flat[pa], self._labels_flat[pb]
-        keep = (la != lb) & (la >= 0) & (lb >= 0)
-        self._border_a, self._border_b = pa[keep], pb[keep]
-        self._border_code = np.minimum(la[keep], lb[keep]) * max(self._n, 1) + np.maximum(la[keep], lb[keep])
         xp_flat = self._points_rc[:, 0] * w + self._points_rc[:, 1]
         self._xp_goal_flat = self._near_flat[xp_flat] if self._n else np.zeros(0, np.int64)
         sp = StandpointConfig() if standpoints is None else standpoints
@@ -193,6 +90,7 @@ class HighLevelPlanner:
         self._looked: set[int] = set()  # dense areas watched from a lookout since the last progress
         self._static_reach: np.ndarray | None = None  # bool [H*W]: C-space cells reachable without people
         self._goal: _Goal | None = None
+        self._last_tour: tuple[int, ...] = ()  # partition order of the last tour (the warm start)
         self._comp_cache: list | None = None  # [passable, labels, label of the last src, its 2 masks]
         self.discarded_cells = dict.fromkeys(DISCARD_REASONS, 0)  # cells discarded so far, by reason
 
@@ -294,6 +192,27 @@ class HighLevelPlanner:
         idx = np.flatnonzero(rem_flat)
         return self._empty("none_reachable", int(idx.size - np.count_nonzero(comp_near[idx])), discard)
 
+    def goal_due(self, *, robot_xy, remaining: np.ndarray, now_s: float) -> bool:
+        """True when the current goal has done its job or its wait is over, so that `plan_goal` now
+        changes something: arrived, every target cell seen, every waited cell seen, or a wait timer
+        (``settle_s``, t_wait) run out. Cheap (the goal's box only): the planner asks every step
+        instead of waiting for the next steady replanning period."""
+        g = self._goal
+        if g is None:
+            return False
+        if g.wait_start_s is not None:
+            elapsed = now_s - g.wait_start_s
+            if elapsed >= g.t_wait_s - _EPS_S:
+                return True
+            if g.kind == "lookout":
+                return False
+            if not g.settled and elapsed >= self._cfg.settle_s - _EPS_S:
+                return True
+            return not remaining.ravel()[g.wait_cells].any()
+        if self._arrived(robot_xy, g):
+            return True
+        return g.kind != "lookout" and self._target_flat(g, remaining).size == 0
+
     # -- the current goal: stickiness, arrival and eq. (5) ------------------------------------
     def _current_goal(self, robot_xy, rem, rem_flat, comp_ok, comp_near, discard, force, src, now_s, occ):
         g = self._goal
@@ -301,7 +220,7 @@ class HighLevelPlanner:
             return None
         if g.kind == "lookout":
             if g.wait_start_s is not None:
-                if now_s - g.wait_start_s >= g.t_wait_s:
+                if now_s - g.wait_start_s >= g.t_wait_s - _EPS_S:
                     return None  # watched long enough: re-plan (the memory mode may have released it)
                 return self._decision(g, "waiting", rem_flat, comp_near, discard)
             if self._arrived(robot_xy, g):
@@ -319,13 +238,14 @@ class HighLevelPlanner:
             if waited.size == 0:
                 return None
             elapsed = now_s - g.wait_start_s
-            if elapsed >= g.t_wait_s:
+            if elapsed >= g.t_wait_s - _EPS_S:
                 self._discard(discard, waited, "waited")  # eq. (5): discard the occluded points
                 return None
-            if elapsed >= self._cfg.settle_s:
+            if elapsed >= self._cfg.settle_s - _EPS_S:
                 # settled at the goal: what no person hides cannot be revealed by waiting
                 free_view = waited[~occ.hide(self._cells_xy(waited), g.xy)]
                 self._discard(discard, free_view, "unrevealed")
+                g.settled = True
                 g.wait_cells = waited[~np.isin(waited, free_view)]
                 if g.wait_cells.size == 0:
                     return None
@@ -395,78 +315,32 @@ class HighLevelPlanner:
     def _source_cell(self, robot_xy: np.ndarray, passable: np.ndarray) -> tuple[int, int] | None:
         return source_cell(self._plan.grid, robot_xy, passable)
 
-    def _root_partition(self, src: tuple[int, int]) -> int:
-        lab = int(self._labels[src])
-        if lab >= 0:
-            return lab
-        rr, cc = nonzero_rc(self._labels >= 0)
-        i = int(np.argmin((rr - src[0]) ** 2 + (cc - src[1]) ** 2))
-        return int(self._labels[rr[i], cc[i]])
-
-    def _tree(self, root: int, comp_ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """T_G: Dijkstra over the edges of G_P that the robot's component crosses; parent [P] (-1: none)."""
-        n = self._n
-        crossed = comp_ok[self._border_a] & comp_ok[self._border_b]
-        codes = np.unique(self._border_code[crossed])
-        ok = np.isin(self._edge_codes, codes)
-        i, j, cst = self._edges[ok, 0], self._edges[ok, 1], self._edge_cost_s[ok]
-        m = sparse.coo_matrix(
-            (np.concatenate([cst, cst]), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n)
-        ).tocsr()
-        dist, pred = dijkstra(m, directed=True, indices=root, return_predecessors=True)
-        parent = np.where(pred >= 0, pred, -1).astype(np.int64)
-        return parent, np.isfinite(dist)
-
     # -- Sec. 7.1.2 / 7.1.3 ------------------------------------------------------------------
     def _select(self, src_rc, idx, reach, rem_flat, comp_ok, discard, speed) -> _Goal | None:
         """Branch, partition and goal (eq. 2-4, Alg. 2) over the partitions with reachable cells."""
         lab = self._labels_flat[idx]
         rem_count = np.bincount(lab, minlength=self._n).astype(np.int64)
         reach_count = np.bincount(lab[reach], minlength=self._n).astype(np.int64)
-        root = self._root_partition(src_rc)
-        parent, in_tree = self._tree(root, comp_ok)
+        pt = self._partition_tree
+        tree = pt.tree(pt.root(src_rc), comp_ok)
+        order = None
+        if self._cfg.partition_order == "tour":
+            robot_xy = self._grid.points_from_cells(np.array([src_rc]))[0]
+            order = pt.tour(tree, robot_xy, reach_count, warm=self._last_tour)
+            self._last_tour = tuple(int(p) for p in order if p != tree.root)
         for _ in range(self._n + 1):
             if not reach_count.any():
                 return None
-            branch, costs, p_star = self._select_partition(root, parent, in_tree, rem_count, reach_count)
+            branch, costs, p_star = pt.select(tree, rem_count, reach_count)
+            if order is not None:  # the tour's first stop with cells left, instead of eq. (2)'s p*
+                p_star = next(int(p) for p in order if reach_count[p] > 0)
+                branch = tree.branch_to(p_star)
             goal = self._goal_in_partition(
                 p_star, rem_flat, comp_ok, discard, rem_count, reach_count, src_rc, speed, branch, costs
             )
             if goal is not None:
                 return goal
         return None
-
-    def _select_partition(self, root, parent, in_tree, rem_count, reach_count):
-        cfg = self._cfg
-        cm = monitoring_cost(
-            visibility_range_m=cfg.visibility_range_m,
-            v_max_mps=cfg.v_max_mps,
-            unseen_cells=rem_count,
-            total_cells=self._cell_counts,
-            d_min_m=self._d_min,
-            d_max_m=self._d_max,
-        )
-        has_par = parent >= 0
-        step = np.zeros(self._n)
-        step[has_par] = (
-            np.hypot(*(self._points_xy[has_par] - self._points_xy[parent[has_par]]).T) / cfg.v_max_mps
-        )
-        ct_b, cm_b = sum_to_root(parent, step), sum_to_root(parent, cm)
-        costs = np.where(in_tree & (reach_count > 0), ct_b + cm_b, np.inf)
-        direct = (~in_tree) & (reach_count > 0)  # reachable by FMM but not via G_P (should not happen)
-        if direct.any():
-            d = np.hypot(*(self._points_xy[direct] - self._points_xy[root]).T) / cfg.v_max_mps
-            costs[direct] = d + cm[direct] + cm[root]
-        end = int(np.argmin(costs))
-        if in_tree[end]:
-            path = [end]
-            while parent[path[-1]] >= 0:
-                path.append(int(parent[path[-1]]))
-            branch = tuple(reversed(path))
-        else:
-            branch = (root, end)
-        p_star = next(p for p in branch if reach_count[p] > 0)
-        return branch, costs, p_star
 
     # -- Sec. 7.1.4, Alg. 2 ------------------------------------------------------------------
     def _goal_in_partition(
@@ -620,7 +494,8 @@ class HighLevelPlanner:
                 self._looked.add(int(area_id))
                 continue
             best = self._nearest_by_travel_time(src_rc, reach[sees], speed)
-            p = int(self._labels_flat[best]) if self._labels_flat[best] >= 0 else self._root_partition(src_rc)
+            p = int(self._labels_flat[best])
+            p = p if p >= 0 else self._partition_tree.root(src_rc)
             goal = self._make_goal(best, p, "lookout", (p,), None, self._full_box, None)
             goal.area_id = int(area_id)
             return goal
@@ -681,19 +556,3 @@ class HighLevelPlanner:
 
     def _mask(self, discard: np.ndarray) -> np.ndarray | None:
         return discard.reshape(self._shape).copy() if discard.any() else None
-
-
-def empty_decision(reason: str, blocked_cells: int, discard_mask: np.ndarray | None) -> GoalDecision:
-    """A decision without a goal ("complete" or "none_reachable")."""
-    return GoalDecision(
-        goal_xy=None,
-        goal_rc=None,
-        partition=None,
-        branch=(),
-        branch_costs=None,
-        reason=reason,
-        discard_mask=discard_mask,
-        blocked_cells=int(blocked_cells),
-    )
-
-

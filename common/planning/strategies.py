@@ -22,7 +22,8 @@ import numpy as np
 from common.errors import ConfigError
 from common.geometry import Pose2D
 from common.offline.plan import OfflinePlan
-from common.planning.high_level import GoalDecision, HighLevelConfig, HighLevelPlanner
+from common.planning.goals import GoalDecision, HighLevelConfig
+from common.planning.high_level import HighLevelPlanner
 from common.planning.velocity_map import VelocityMapConfig, velocity_map
 from common.robot import RobotConfig
 
@@ -61,6 +62,10 @@ class Strategy(Protocol):
     def velocity_map(self, view: WorldView) -> np.ndarray: ...
 
     def goal(self, view: WorldView, speed: np.ndarray, *, force: bool) -> GoalDecision: ...
+
+    def goal_due(self, *, robot_xy, remaining: np.ndarray, now_s: float) -> bool:
+        """True when `goal` should run now rather than at the next steady replanning period."""
+        ...
 
 
 class MadaStrategy:
@@ -109,6 +114,9 @@ class MadaStrategy:
             occluder_radii_m=view.obstacle_radii_m,
             dense_areas=tuple((a.area_id, a.cells_rc) for a in view.areas if a.dense),
         )
+
+    def goal_due(self, *, robot_xy, remaining: np.ndarray, now_s: float) -> bool:
+        return self._high.goal_due(robot_xy=robot_xy, remaining=remaining, now_s=now_s)
 
     @property
     def discarded_cells(self) -> dict[str, int]:
