@@ -10,8 +10,9 @@ the next partition (``HighLevelConfig.partition_order = "tour"``); eq. (2) stays
 
 `open_tour` is a deterministic heuristic for the open travelling-salesman path with a fixed start:
 nearest-neighbour construction (or a previous tour, warm start), then the best of all 2-opt segment
-reversals and Or-opt moves of one to three stops, applied one at a time (each evaluation is one
-vectorised K x K array) until no move shortens it by more than ``_EPS_S``. Costs are travel times
+reversals and Or-opt moves of one to three stops that join a stop to one of its ten cheapest
+(neighbour lists), applied one at a time (each evaluation one vectorised K x 10 array) until no
+move shortens it by more than ``_EPS_S`` or a call's bound of moves is reached. Costs are travel times
 between the partition points x_p along G_P (Dijkstra, eq. 3's d_ij / v_max).
 """
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 _EPS_S = 1e-9  # improvements below this are rounding, not a shorter tour, seconds
+_NEIGHBOURS = 10  # moves join a stop to one of its 10 cheapest stops (neighbour lists, as in LKH)
 _MAX_MOVES = 64  # improving moves per call: an anytime bound; the next call goes on from this tour
 
 
@@ -45,9 +47,10 @@ def open_tour(cost: np.ndarray, warm: np.ndarray | None = None, *, max_moves: in
     if not np.isfinite(cost).all():
         raise ValueError("tour costs must be finite")
     order = _construct(cost, warm)
+    nn = _neighbours(cost, min(k, _NEIGHBOURS))
     for _ in range(max_moves):
-        g2, i2, j2 = _best_reversal(cost, order)
-        g3, i3, n3, p3 = _best_run_move(cost, order)
+        g2, i2, j2 = _best_reversal(cost, order, nn)
+        g3, i3, n3, p3 = _best_run_move(cost, order, nn)
         if max(g2, g3) <= _EPS_S:
             break
         if g2 >= g3:
@@ -77,36 +80,56 @@ def _construct(cost: np.ndarray, warm: np.ndarray | None) -> np.ndarray:
     return np.asarray(seq, dtype=np.int64)
 
 
-def _best_reversal(cost: np.ndarray, order: np.ndarray) -> tuple[float, int, int]:
-    """The 2-opt move of largest gain: reverse order[i..j] (i < j). (gain, i, j)."""
+def _neighbours(cost: np.ndarray, m: int) -> np.ndarray:
+    """int64 [K+1, m]: for the start and each stop, its ``m`` cheapest stops (never itself)."""
+    c = cost[:, 1:].copy()
+    k = c.shape[1]
+    c[np.arange(1, k + 1), np.arange(k)] = np.inf  # a stop is not its own neighbour
+    if m >= k:
+        nn = np.argsort(c, axis=1, kind="stable")[:, :m]
+    else:
+        part = np.argpartition(c, m - 1, axis=1)[:, :m]
+        rows = np.arange(c.shape[0])[:, None]
+        nn = part[rows, np.argsort(c[rows, part], axis=1, kind="stable")]
+    return nn + 1
+
+
+def _best_reversal(cost: np.ndarray, order: np.ndarray, nn: np.ndarray) -> tuple[float, int, int]:
+    """The 2-opt move of largest gain among those whose new edge a -> c joins neighbours:
+    reverse order[i..j] (i < j), a the stop before order[i], c = order[j]. (gain, i, j)."""
     k = order.size
     if k < 2:
         return 0.0, 0, 0
     seq = np.concatenate([[0], order])
+    pos = np.empty(k + 1, dtype=np.int64)
+    pos[order] = np.arange(k)
     fwd = np.concatenate([[0.0], np.cumsum(cost[order[:-1], order[1:]])])  # along order, to index j
     bwd = np.concatenate([[0.0], np.cumsum(cost[order[1:], order[:-1]])])  # the same edges reversed
     i = np.arange(k)[:, None]
-    j = np.arange(k)[None, :]
-    a = seq[i]  # the stop before order[i]
-    b, c = order[i], order[j]
+    a = seq[:k][:, None]  # the stop before order[i]
+    c = nn[seq[:k]]  # [k, m] candidate c for each i
+    c = np.where(c == 0, order[0], c)  # (never: the start is no stop's neighbour)
+    j = pos[c]
+    b = order[:k][:, None]
     has_d = j + 1 < k
     d = order[np.minimum(j + 1, k - 1)]
     old = cost[a, b] + (fwd[j] - fwd[i]) + np.where(has_d, cost[c, d], 0.0)
     new = cost[a, c] + (bwd[j] - bwd[i]) + np.where(has_d, cost[b, d], 0.0)
     gain = np.where(j > i, old - new, -np.inf)
     flat = int(np.argmax(gain))  # ties: the first in row-major order, deterministic
-    bi, bj = divmod(flat, k)
-    return float(gain[bi, bj]), bi, bj
+    bi, bm = divmod(flat, gain.shape[1])
+    return float(gain[bi, bm]), bi, int(j[bi, bm])
 
 
-def _best_run_move(cost: np.ndarray, order: np.ndarray) -> tuple[float, int, int, int]:
-    """The Or-opt move of largest gain: a run of 1-3 stops to another gap, same direction.
-    (gain, run start i, run length, gap p of the current sequence start, stops..., end)."""
+def _best_run_move(cost: np.ndarray, order: np.ndarray, nn: np.ndarray) -> tuple[float, int, int, int]:
+    """The Or-opt move of largest gain: a run of 1-3 stops to another gap, same direction, next to
+    a neighbour (after a neighbour of its first stop, or before a neighbour of its last).
+    (gain, run start i, run length, gap p of the sequence start, stops..., end)."""
     k = order.size
     seq = np.concatenate([[0], order, [-1]])  # -1: the open end
-    gap_a, gap_b = seq[:-1], seq[1:]  # gap p lies between seq[p] and seq[p + 1], p = 0..k
-    b_ok = gap_b >= 0
-    b0 = np.where(b_ok, gap_b, 0)
+    pos_seq = np.empty(k + 1, dtype=np.int64)  # index in seq of each stop (the start at 0)
+    pos_seq[0] = 0
+    pos_seq[order] = np.arange(1, k + 1)
     best = (0.0, 0, 1, 0)
     for length in (1, 2, 3):
         if length > k:
@@ -117,16 +140,19 @@ def _best_run_move(cost: np.ndarray, order: np.ndarray) -> tuple[float, int, int
         n_ok = nxt >= 0
         n0 = np.where(n_ok, nxt, 0)
         removal = cost[prev, first] + np.where(n_ok, cost[last, n0] - cost[prev, n0], 0.0)
-        ins = cost[gap_a[None, :], first[:, None]] + np.where(
-            b_ok[None, :], cost[last[:, None], b0[None, :]] - cost[gap_a[None, :], b0[None, :]], 0.0
-        )
-        p = np.arange(k + 1)[None, :]
-        touching = (p >= i[:, None]) & (p <= i[:, None] + length)
-        gain = np.where(touching, -np.inf, removal[:, None] - ins)
+        # gaps p (between seq[p] and seq[p + 1]): after a neighbour of ``first``, before one of ``last``
+        gaps = np.concatenate([pos_seq[nn[first]], pos_seq[nn[last]] - 1, np.full((i.size, 1), k)], axis=1)
+        ga = seq[gaps]
+        gb = seq[gaps + 1]
+        b_ok = gb >= 0
+        b0 = np.where(b_ok, gb, 0)
+        ins = cost[ga, first[:, None]] + np.where(b_ok, cost[last[:, None], b0] - cost[ga, b0], 0.0)
+        touching = (gaps >= i[:, None]) & (gaps <= i[:, None] + length)
+        gain = np.where(touching | (gaps < 0), -np.inf, removal[:, None] - ins)
         flat = int(np.argmax(gain))
-        ri, rp = divmod(flat, k + 1)
-        if gain[ri, rp] > best[0]:
-            best = (float(gain[ri, rp]), ri, length, rp)
+        ri, rc = divmod(flat, gain.shape[1])
+        if gain[ri, rc] > best[0]:
+            best = (float(gain[ri, rc]), ri, length, int(gaps[ri, rc]))
     return best
 
 
