@@ -536,3 +536,27 @@ def test_a_goal_is_due_when_its_cells_are_seen_or_the_robot_arrives():
     settle = hl.config.settle_s
     assert not hl.goal_due(robot_xy=dec.goal_xy, remaining=remaining, now_s=1.0 + settle / 2)
     assert hl.goal_due(robot_xy=dec.goal_xy, remaining=remaining, now_s=1.0 + settle)
+
+
+def test_a_crowd_that_cuts_everything_off_is_watched_again_instead_of_ending_the_mission():
+    free, labels, pts = strips()
+    plan = make_plan(free, labels, pts)
+    lab = plan.partitions.labels
+    col = np.arange(free.shape[1])[None, :]
+    remaining = (lab == 0) & (col < 7)  # behind the area, beyond r_v from its far edge
+    speed = speed_of(plan)
+    speed[:, 8:12] = 0.0  # a dense area across the map between partitions 0 and 1
+    area = np.argwhere(free & (col >= 8) & (col < 12))
+    cfg = HighLevelConfig(visibility_range_m=0.4)  # the area is in sight from its edge, nothing behind it
+    hl = HighLevelPlanner(plan, cfg)
+    robot = xy_of(plan, pts[2])
+    kw = dict(remaining=remaining, speed=speed, dense_areas=((7, area),))
+    dec = hl.plan_goal(robot_xy=robot, now_s=0.0, **kw)
+    assert dec.reason == "new" and dec.goal_kind == "lookout"
+    at = dec.goal_xy
+    watch = hl.plan_goal(robot_xy=at, now_s=1.0, **kw)
+    assert watch.reason == "waiting" and watch.t_wait_s > 0
+    t_end = 1.0 + watch.t_wait_s
+    assert hl.plan_goal(robot_xy=at, now_s=t_end, **kw).reason == "none_reachable"  # watched, closed
+    again = hl.plan_goal(robot_xy=at, now_s=t_end + cfg.relook_s, **kw)
+    assert again.reason == "new" and again.goal_kind == "lookout"  # a new round: the crowd may leave

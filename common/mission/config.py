@@ -37,7 +37,8 @@ class MissionConfig:
     start: tuple[float, float, float] | None = None  # robot start (x, y, yaw); None = the scenario's
     fmm_window_m: float = 5.0  # path wavefront limited to the start-goal box grown by this, metres; 0 = map
     fmm_corridor: bool = False  # fresh fronts on big windows run in a coarse corridor first (fmm_path)
-    blocked_wait_s: float = 20.0  # how long to wait when every unseen cell is cut off, seconds
+    # everything left cut off and no dense area to watch: end after this, s (> the 30 s out-of-sight horizon)
+    blocked_wait_s: float = 40.0
     stuck_window_s: float = 60.0  # no progress (motion or new cells) for this long = stuck, seconds
     robot: RobotConfig = field(default_factory=RobotConfig)  # robot footprint and limits
 

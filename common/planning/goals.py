@@ -26,6 +26,7 @@ class HighLevelConfig:
     wait_scale: float = 2.0  # the factor 2 of eq. (5), dimensionless
     settle_s: float = 0.2  # eq. (5) at a goal: after this long, cells no person hides are not waited for, s
     cut_off_groups: int = 8  # groups tested per call for a pose seeing them when the tree reaches none
+    relook_s: float = 10.0  # all dense areas watched, nothing open: watch them again after this, s
     partition_order: str = "tour"  # next partition: "tour" (common.planning.tour) or "branch" (eq. 2)
 
     def __post_init__(self) -> None:
@@ -33,7 +34,7 @@ class HighLevelConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"high_level.{name} must be a positive number, got {v!r}")
-        for name in ("goal_tolerance_m", "wait_scale", "settle_s", "min_group_m2"):
+        for name in ("goal_tolerance_m", "wait_scale", "settle_s", "min_group_m2", "relook_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"high_level.{name} must be a non-negative number, got {v!r}")

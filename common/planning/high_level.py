@@ -88,6 +88,7 @@ class HighLevelPlanner:
         self._tried = TriedStandpoints(self._shape, resolution_m=self._res, radius_m=sp.tried_radius_m)
         self._lookouts = TriedStandpoints(self._shape, resolution_m=self._res, radius_m=sp.tried_radius_m)
         self._looked: set[int] = set()  # dense areas watched from a lookout since the last progress
+        self._look_ended_s: float | None = None  # when the last lookout's watch ended
         self._static_reach: np.ndarray | None = None  # bool [H*W]: C-space cells reachable without people
         self._goal: _Goal | None = None
         self._last_tour: tuple[int, ...] = ()  # partition order of the last tour (the warm start)
@@ -119,6 +120,7 @@ class HighLevelPlanner:
         self._tried.reset()
         self._lookouts.reset()
         self._looked.clear()
+        self._look_ended_s = None
 
     # -- main entry ------------------------------------------------------------------------
     def plan_goal(
@@ -183,7 +185,7 @@ class HighLevelPlanner:
                 self._goal = goal
                 return self._decision(goal, "new", rem_flat, comp_near, discard)
         # nothing reachable by the tree: groups seen through a gap, then a lookout on the dense areas
-        goal = self._cut_off_goal(src_rc, rem_flat, comp_ok, discard, speed, dense_areas)
+        goal = self._cut_off_goal(src_rc, rem_flat, comp_ok, discard, speed, dense_areas, now_s)
         if goal is not None:
             self._goal = goal
             return self._decision(goal, "new", rem_flat, comp_near, discard)
@@ -221,6 +223,7 @@ class HighLevelPlanner:
         if g.kind == "lookout":
             if g.wait_start_s is not None:
                 if now_s - g.wait_start_s >= g.t_wait_s - _EPS_S:
+                    self._look_ended_s = float(now_s)
                     return None  # watched long enough: re-plan (the memory mode may have released it)
                 return self._decision(g, "waiting", rem_flat, comp_near, discard)
             if self._arrived(robot_xy, g):
@@ -453,7 +456,7 @@ class HighLevelPlanner:
         fresh = seers[good]
         return self._nearest_by_travel_time(src_rc, fresh, speed)
 
-    def _cut_off_goal(self, src_rc, rem_flat, comp_ok, discard, speed, dense_areas) -> _Goal | None:
+    def _cut_off_goal(self, src_rc, rem_flat, comp_ok, discard, speed, dense_areas, now_s) -> _Goal | None:
         """Everything left is cut off from the tree: first the groups some reachable pose sees (through
         a gap narrower than the robot), then a lookout on a dense area that blocks the rest."""
         w = self._shape[1]
@@ -476,7 +479,16 @@ class HighLevelPlanner:
                     p = int(self._labels_flat[cells_flat[0]])
                     return self._make_goal(goal_flat, p, "group", (p,), None, self._full_box, glab == g_id)
             rem_flat &= ~discard
-        return self._lookout(src_rc, comp_ok, speed, dense_areas)
+        goal = self._lookout(src_rc, comp_ok, speed, dense_areas)
+        ended = self._look_ended_s
+        if goal is None and ended is not None and now_s - ended >= self._cfg.relook_s - _EPS_S:
+            # every dense area was watched and nothing opened: watch them again (people move on;
+            # the mission does not end on a crowd that may leave)
+            self._looked.clear()
+            self._lookouts.reset()
+            self._look_ended_s = None
+            goal = self._lookout(src_rc, comp_ok, speed, dense_areas)
+        return goal
 
     def _lookout(self, src_rc, comp_ok, speed, dense_areas) -> _Goal | None:
         """A reachable pose that sees a dense area not yet watched, nearest by D_r (see module doc)."""
