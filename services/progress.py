@@ -1,14 +1,22 @@
-"""A progress line for long missions on stderr: simulated time, monitored share, rate, ETA.
+"""Progress lines on stderr for the long commands.
 
-On a terminal the line is redrawn in place (at most 4 times a second); elsewhere (a log file, CI)
-one line is written every 10 % of the mission. The ETA is the simulated time left at the rate so
-far (an upper bound: a mission may end early, complete, stuck or in a collision).
+- `MissionProgress` (`mada mission`, `mada up`): simulated time, monitored share, rate, ETA. On a
+  terminal the line is redrawn in place (at most 4 times a second); elsewhere (a log file, CI) one
+  line is written every 10 % of the mission. The ETA is the simulated time left at the rate so far
+  (an upper bound: a mission may end early, complete, stuck or in a collision).
+- `RunsProgress` (`mada sweep`, `mada bench`): runs done / failed / remaining out of a known total,
+  the rate in runs per hour and an ETA. On a terminal the line is redrawn in place (and every few
+  seconds while nothing finishes, so that elapsed time moves); elsewhere one line per finished run
+  and nothing in between.
 """
 
 from __future__ import annotations
 
+import math
+import statistics
 import sys
 import time
+from collections.abc import Sequence
 from typing import TextIO
 
 
@@ -112,3 +120,100 @@ def end_line(summary: dict) -> str:
     }.get(reason, f"ended: {reason}")
     t, share, wall = (summary.get(k) or 0.0 for k in ("mission_time_s", "monitored_ratio", "wall_time_s"))
     return f"mission {words} at {t:.1f} s, monitored {100 * share:.1f} %, wall {wall:.1f} s"
+
+
+# -- runs of a sweep or a bench -------------------------------------------------------------------
+def clock(seconds: float) -> str:
+    """h:mm:ss."""
+    s = max(0, round(seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+def format_runs_progress(
+    *, name: str, done: int, total: int, failed: int, skipped: int, elapsed_s: float,
+    durations_s: Sequence[float], slots: int,
+) -> str:
+    """One line: done/total (resumed), failed, remaining, runs per hour, elapsed, ETA.
+
+    ``done`` counts the resumed runs (``skipped``) too; the rate is of the runs finished since the
+    start (``done - skipped`` over ``elapsed_s``). ETA = median run time x ceil(remaining / slots):
+    the runs left in rounds of ``slots`` parallel runs (jobs, or the cluster's worker threads).
+    """
+    remaining = total - done
+    ran = done - skipped
+    if remaining <= 0:
+        eta = clock(0)
+    elif durations_s:
+        eta = clock(statistics.median(durations_s) * math.ceil(remaining / max(slots, 1)))
+    else:
+        eta = "?"
+    rate = f"{3600 * ran / elapsed_s:.3g} runs/h" if ran and elapsed_s >= 1 else "? runs/h"
+    resumed = f" ({skipped} resumed)" if skipped else ""
+    return (f"{name}: {done}/{total} done{resumed} · {failed} failed · {remaining} remaining · {rate} · "
+            f"elapsed {clock(elapsed_s)} · ETA {eta}")
+
+
+class RunsProgress:
+    """Counts finished runs out of ``total``; `finished` after each, `tick` while waiting, `close`.
+
+    ``stream=None`` is quiet. ``interactive`` (default: the stream is a terminal) redraws one line;
+    otherwise each finished run writes one line ending with ``note`` (the run's id and outcome).
+    """
+
+    def __init__(self, name: str, total: int, *, skipped: int = 0, slots: int = 1,
+                 stream: TextIO | None = None, interactive: bool | None = None,
+                 redraw_s: float = 5.0) -> None:
+        self.name, self.total, self.skipped, self.slots = name, total, skipped, slots
+        self.stream = stream
+        self.interactive = bool(stream is not None and (stream.isatty() if interactive is None
+                                                        else interactive))
+        self.redraw_s = redraw_s
+        self.done, self.failed = skipped, 0
+        self.durations_s: list[float] = []
+        self._t0 = time.monotonic()
+        self._last_draw = -math.inf
+        self._width = 0
+
+    def line(self) -> str:
+        return format_runs_progress(
+            name=self.name, done=self.done, total=self.total, failed=self.failed, skipped=self.skipped,
+            elapsed_s=time.monotonic() - self._t0, durations_s=self.durations_s, slots=self.slots,
+        )
+
+    def start(self) -> None:
+        """The first line (a terminal), or one line saying what is to be done (elsewhere)."""
+        if self.interactive:
+            self._redraw()
+        elif self.stream is not None:
+            self._write(self.line() + "\n")
+
+    def finished(self, *, ok: bool, duration_s: float | None = None, note: str = "") -> None:
+        self.done += 1
+        self.failed += not ok
+        if duration_s is not None:
+            self.durations_s.append(float(duration_s))
+        if self.interactive:
+            self._redraw()
+        elif self.stream is not None:
+            self._write(self.line() + (f" · {note}" if note else "") + "\n")
+
+    def tick(self) -> None:
+        """While waiting: a terminal's line is redrawn every ``redraw_s``; nothing elsewhere."""
+        if self.interactive and time.monotonic() - self._last_draw >= self.redraw_s:
+            self._redraw()
+
+    def close(self) -> None:
+        if self.interactive:
+            self._redraw()
+            self._write("\n")
+
+    def _redraw(self) -> None:
+        self._last_draw = time.monotonic()
+        text = self.line()
+        self._width = max(self._width, len(text))
+        self._write("\r" + text.ljust(self._width))
+
+    def _write(self, text: str) -> None:
+        assert self.stream is not None
+        self.stream.write(text)
+        self.stream.flush()

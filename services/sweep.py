@@ -10,19 +10,25 @@ mission per job) or on a dask.distributed cluster. Each finished mission is appe
 missions already there: Ctrl-C / SIGTERM stops submitting, kills the local workers and leaves the
 file valid. At the end ``OUT/results.csv`` (one row per mission), ``OUT/plots/*.png`` (box plots
 per varied parameter) and ``OUT/report.md`` (group statistics, the paper's findings beside ours)
-are rewritten from ``runs.jsonl``. A progress line on stderr shows done/total, failures, elapsed
-time and the ETA (median run time x remaining runs / jobs).
+are rewritten from ``runs.jsonl``. A progress line on stderr (`services.progress.RunsProgress`) shows
+runs done, failed and remaining, the rate and the ETA (median run time x remaining runs / parallel
+slots); redrawn on a terminal, one line per finished run elsewhere, nothing with ``--quiet``.
+
+On a dask cluster (docs/cluster.md) every worker must run the same code as the client: each job
+carries a fingerprint of the client's ``common/`` and ``services/`` sources, checked on every
+worker at the start and again by the job itself (a worker that joins later), so that a stale
+install fails loudly instead of adding other results to the table.
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import hashlib
 import math
 import multiprocessing
 import os
 import signal
-import statistics
 import sys
 import time
 import traceback
@@ -35,6 +41,7 @@ from typing import Any, TextIO
 from common.errors import ConfigError
 from common.experiments.grid import Experiment, RunSpec, expand_runs, load_experiment
 from common.experiments.results import format_csv, parse_runs, record_line, render_report, results_rows
+from services.progress import RunsProgress
 
 RUNS_FILE = "runs.jsonl"
 DASK_HINT = "the dask executor needs dask.distributed: pip install 'dask[distributed]'"
@@ -42,10 +49,21 @@ DASK_HINT = "the dask executor needs dask.distributed: pip install 'dask[distrib
 
 # -- the job (runs in a worker process) -----------------------------------------------------------
 def execute_run(spec: dict) -> dict:
-    """Run one mission of `RunSpec.to_json()`; the runs.jsonl record (never raises for a mission)."""
+    """Run one mission of `RunSpec.to_json()`; the runs.jsonl record (never raises for a mission).
+
+    With ``spec["code"]`` (the dask executor) a worker whose `code_fingerprint` differs does not run
+    the mission: the record is a failure that says so.
+    """
     t0 = time.perf_counter()
     record: dict[str, Any] = {"run_id": spec["run_id"], "status": "ok", "seed": spec["seed"],
                               "params": spec["params"], "config": spec["config"]}
+    expected = spec.get("code")
+    if expected is not None and (mine := code_fingerprint()) != expected:
+        record["status"] = "failed"
+        record["error"] = (f"CodeMismatch: worker {_host()} runs mada code {mine}, the sweep's is "
+                           f"{expected}; install the same checkout on every worker (docs/cluster.md)")
+        record["duration_s"] = 0.0
+        return record
     try:
         from common.mission.config import MissionConfig
         from common.mission.runner import run_mission
@@ -58,6 +76,29 @@ def execute_run(spec: dict) -> dict:
         record["error"] = f"{tail}\n{type(exc).__name__}: {exc}"
     record["duration_s"] = round(time.perf_counter() - t0, 3)
     return record
+
+
+def code_fingerprint() -> str:
+    """12 hex digits of SHA-256 over the files of the ``common`` and ``services`` packages (path + bytes)."""
+    import common
+    import services
+
+    digest = hashlib.sha256()
+    for package in (common, services):
+        root = Path(package.__file__).resolve().parent
+        for path in sorted(root.rglob("*")):
+            if "__pycache__" in path.parts or path.suffix == ".pyc" or not path.is_file():
+                continue
+            digest.update(f"{package.__name__}/{path.relative_to(root).as_posix()}\0".encode())
+            digest.update(path.read_bytes())
+            digest.update(b"\0")
+    return digest.hexdigest()[:12]
+
+
+def _host() -> str:
+    import socket
+
+    return f"{socket.gethostname()}:{os.getpid()}"
 
 
 def _worker_init() -> None:
@@ -75,54 +116,6 @@ def _json_safe(value: Any) -> Any:
     if hasattr(value, "item"):  # numpy scalar
         return _json_safe(value.item())
     return value
-
-
-# -- progress -------------------------------------------------------------------------------------
-def _hms(seconds: float) -> str:
-    s = max(0, round(seconds))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-
-
-def format_progress(
-    *, name: str, done: int, total: int, failed: int, skipped: int, elapsed_s: float,
-    durations_s: Sequence[float], jobs: int,
-) -> str:
-    """One progress line: done/total, failures, elapsed, ETA = median run time x remaining / jobs."""
-    remaining = total - done
-    if remaining == 0:
-        eta = "0:00:00"
-    elif durations_s:
-        eta = _hms(statistics.median(durations_s) * math.ceil(remaining / max(jobs, 1)))
-    else:
-        eta = "?"
-    skip = f" ({skipped} resumed)" if skipped else ""
-    return f"sweep {name}: {done}/{total} done{skip}, {failed} failed, elapsed {_hms(elapsed_s)}, ETA {eta}"
-
-
-class _Progress:
-    def __init__(self, stream: TextIO | None, name: str, total: int, skipped: int, jobs: int) -> None:
-        self.stream, self.name, self.total, self.skipped, self.jobs = stream, name, total, skipped, jobs
-        self.done, self.failed, self.durations = skipped, 0, []
-        self.t0 = time.monotonic()
-        self._width = 0
-
-    def finished(self, record: dict) -> None:
-        self.done += 1
-        self.failed += record.get("status") != "ok"
-        if record.get("duration_s") is not None:
-            self.durations.append(float(record["duration_s"]))
-        self.show()
-
-    def show(self, end: str = "") -> None:
-        if self.stream is None:
-            return
-        line = format_progress(
-            name=self.name, done=self.done, total=self.total, failed=self.failed, skipped=self.skipped,
-            elapsed_s=time.monotonic() - self.t0, durations_s=self.durations, jobs=self.jobs,
-        )
-        self._width = max(self._width, len(line))
-        self.stream.write("\r" + line.ljust(self._width) + end)
-        self.stream.flush()
 
 
 # -- runs.jsonl -----------------------------------------------------------------------------------
@@ -192,6 +185,31 @@ def _dask_client(scheduler: str | None):
         raise ConfigError(f"cannot connect to the dask scheduler at {scheduler}: {exc}") from None
 
 
+def _dask_slots(client) -> int:
+    """Worker threads the cluster has now (workers may come and go during a sweep); at least 1."""
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:  # the scheduler is going away: the next wait tells
+        return 1
+
+
+def _check_workers(client, code: str, scheduler: str) -> None:
+    """Every connected worker runs the client's code (ConfigError naming the ones that do not)."""
+    try:
+        theirs = client.run(code_fingerprint)
+    except Exception as exc:
+        raise ConfigError(f"the dask workers at {scheduler} cannot run mada's code: "
+                          f"{type(exc).__name__}: {exc} (docs/cluster.md)") from None
+    stale = sorted(addr for addr, fp in theirs.items() if fp != code)
+    if stale:
+        raise ConfigError(f"dask worker(s) {', '.join(stale)} run other mada code than this client "
+                          f"({code}); install the same checkout on every worker (docs/cluster.md)")
+
+
+class _SchedulerLostError(Exception):
+    pass
+
+
 def _check_registries(runs: Sequence[RunSpec], source: str) -> None:
     from common.follower import FOLLOWERS
     from common.planning.strategies import STRATEGIES
@@ -227,21 +245,31 @@ def run_sweep(
     runs = expand_runs(exp, limit=max_runs)  # lazily: --max-runs 1 of a huge grid expands one
     _check_registries(runs, exp.source)
     client = _dask_client(scheduler) if executor == "dask" else None
-    out.mkdir(parents=True, exist_ok=True)
+    code = code_fingerprint() if client is not None else None
+    try:
+        if client is not None:
+            _check_workers(client, code, str(scheduler))
+        out.mkdir(parents=True, exist_ok=True)
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
     runs_path = out / RUNS_FILE
     state = parse_runs(runs_path.read_bytes() if runs_path.exists() else b"")
     done_ids = state.done_ids()
     todo = [r for r in runs if r.run_id not in done_ids]
+    track_cluster = client is not None and jobs is None  # else --jobs bounds the runs in flight
     if jobs is None:
-        jobs = sum(client.nthreads().values()) if client is not None else (os.cpu_count() or 1)
-    progress = _Progress(stream, exp.name, len(runs), len(runs) - len(todo), jobs)
+        jobs = _dask_slots(client) if client is not None else (os.cpu_count() or 1)
+    progress = RunsProgress(f"sweep {exp.name}", len(runs), skipped=len(runs) - len(todo), slots=jobs,
+                            stream=stream)
     writer = _RunsWriter(runs_path, state.valid_bytes)
     ran = failed = 0
-    interrupted = False
+    interrupted = lost = False
     old_term = _install_sigterm()
     pool: cf.Executor | None = None
     try:
-        progress.show()
+        progress.start()
         if todo:
             if client is not None:
                 pool = client.get_executor(pure=False)
@@ -250,17 +278,23 @@ def run_sweep(
             queue = list(reversed(todo))
             pending: dict[cf.Future, RunSpec] = {}
             while queue or pending:
+                if track_cluster:  # a cluster's size may change: keep each worker thread fed
+                    progress.slots = jobs = _dask_slots(client)
                 while queue and len(pending) < 2 * jobs:
                     spec = queue.pop()
-                    pending[pool.submit(job, spec.to_json())] = spec
+                    payload = spec.to_json() if code is None else spec.to_json() | {"code": code}
+                    pending[pool.submit(job, payload)] = spec
                 finished, _ = cf.wait(pending, timeout=1.0, return_when=cf.FIRST_COMPLETED)
                 for fut in finished:
                     spec = pending.pop(fut)
+                    if fut.cancelled():  # a dask client cancels every future when the scheduler goes
+                        raise _SchedulerLostError()
                     record = _result_or_failure(fut, spec)
                     writer.append(record)
                     ran += 1
                     failed += record["status"] != "ok"
-                    progress.finished(record)
+                    progress.finished(ok=record["status"] == "ok", duration_s=record.get("duration_s"),
+                                      note=_note(record))
                     if isinstance(fut.exception(), BrokenProcessPool) and client is None:
                         pool.shutdown(wait=False, cancel_futures=True)
                         pool = _local_pool(min(jobs, len(todo)))
@@ -268,9 +302,11 @@ def run_sweep(
                         pending.clear()
                         break
                 if not finished:
-                    progress.show()
+                    progress.tick()
     except (KeyboardInterrupt, _InterruptedError):
         interrupted = True
+    except _SchedulerLostError:
+        interrupted = lost = True
     finally:
         signal.signal(signal.SIGTERM, old_term)
         writer.close()
@@ -284,11 +320,21 @@ def run_sweep(
                 pool.shutdown(wait=False)
         if client is not None:
             client.close()
-    progress.show(end="\n")
+    progress.close()
+    if lost:
+        raise ConfigError(f"lost the dask scheduler at {scheduler} after {ran} run(s); the finished ones "
+                          f"are in {runs_path}: rerun the same command to resume")
     outcome = SweepOutcome(len(runs), len(runs) - len(todo), ran, failed, interrupted)
     if not interrupted:
         write_outputs(exp, runs, out)
     return outcome
+
+
+def _note(record: dict) -> str:
+    """The outcome of one run for a non-terminal progress line: id, status or end, wall seconds."""
+    what = record.get("summary", {}).get("end_reason") if record.get("status") == "ok" else "FAILED"
+    took = record.get("duration_s")
+    return f"{record.get('run_id')} {what}" + (f" in {took:.0f} s" if isinstance(took, (int, float)) else "")
 
 
 def _result_or_failure(fut: cf.Future, spec: RunSpec) -> dict:

@@ -4,6 +4,7 @@ the local and dask executors, interruption."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import signal
 import subprocess
@@ -27,7 +28,8 @@ from common.experiments.results import (
     render_report,
     results_rows,
 )
-from services.sweep import format_progress, run_sweep
+from services.progress import RunsProgress, format_runs_progress
+from services.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = {"small": {"non_dense": 10, "dense": 25}, "large": {"non_dense": 20, "dense": 40}}
@@ -282,11 +284,70 @@ def test_sweep_figure_writes_a_png(tmp_path: Path) -> None:
 
 
 def test_progress_line() -> None:
-    line = format_progress(name="t", done=3, total=10, failed=1, skipped=2, elapsed_s=65,
-                           durations_s=[10.0, 30.0, 20.0], jobs=2)
-    assert line == "sweep t: 3/10 done (2 resumed), 1 failed, elapsed 0:01:05, ETA 0:01:20"
-    assert format_progress(name="t", done=0, total=4, failed=0, skipped=0, elapsed_s=0,
-                           durations_s=[], jobs=1).endswith("ETA ?")
+    line = format_runs_progress(name="sweep t", done=3, total=10, failed=1, skipped=2, elapsed_s=65,
+                                durations_s=[10.0, 30.0, 20.0], slots=2)
+    # 1 run in 65 s = 55.4 runs/h; 7 left in rounds of 2: 4 x the median 20 s
+    assert line == ("sweep t: 3/10 done (2 resumed) · 1 failed · 7 remaining · 55.4 runs/h · "
+                    "elapsed 0:01:05 · ETA 0:01:20")
+    first = format_runs_progress(name="t", done=0, total=4, failed=0, skipped=0, elapsed_s=0,
+                                 durations_s=[], slots=1)
+    assert first.endswith("4 remaining · ? runs/h · elapsed 0:00:00 · ETA ?")
+    last = format_runs_progress(name="t", done=4, total=4, failed=0, skipped=0, elapsed_s=3600,
+                                durations_s=[900.0], slots=1)
+    assert "0 remaining · 4 runs/h" in last and last.endswith("ETA 0:00:00")
+
+
+class _Stream(io.StringIO):
+    def __init__(self, tty: bool) -> None:
+        super().__init__()
+        self.tty = tty
+
+    def isatty(self) -> bool:
+        return self.tty
+
+
+def test_runs_progress_one_line_per_run_off_a_terminal_and_redrawn_on_one() -> None:
+    log = _Stream(tty=False)
+    p = RunsProgress("sweep t", 3, skipped=1, stream=log)
+    p.start()
+    p.tick()  # nothing while waiting, off a terminal
+    p.finished(ok=True, duration_s=4.0, note="abc timeout in 4 s")
+    p.finished(ok=False, note="def FAILED")
+    p.close()
+    lines = log.getvalue().split("\n")
+    assert "\r" not in log.getvalue() and lines[-1] == "" and len(lines) == 4
+    assert lines[0].startswith("sweep t: 1/3 done (1 resumed) · 0 failed · 2 remaining")
+    assert lines[1].startswith("sweep t: 2/3 done") and lines[1].endswith(" · abc timeout in 4 s")
+    assert "1 failed · 0 remaining" in lines[2] and lines[2].endswith("def FAILED")
+    term = _Stream(tty=True)
+    p = RunsProgress("sweep t", 2, stream=term, redraw_s=0.0)
+    p.start()
+    p.tick()
+    p.finished(ok=True, duration_s=1.0, note="not shown on a terminal")
+    p.close()
+    text = term.getvalue()
+    assert text.count("\n") == 1 and text.endswith("\n") and text.count("\r") == 4
+    assert "not shown" not in text and "1/2 done" in text and text.rstrip().endswith("ETA 0:00:01")
+    quiet = RunsProgress("sweep t", 2, stream=None)
+    quiet.start(), quiet.finished(ok=True), quiet.close()  # no stream, no output, no error
+    assert quiet.done == 1
+
+
+def _instant_job(spec: dict) -> dict:
+    """A stand-in for `execute_run` (module level: the local pool pickles it by name)."""
+    return {**spec, "status": "ok", "summary": {"end_reason": "timeout"}, "duration_s": 0.5}
+
+
+def test_sweep_progress_off_a_terminal_names_each_run(tmp_path: Path) -> None:
+    log = _Stream(tty=False)
+    outcome = run_sweep(_exp(TINY), out=tmp_path / "o", jobs=1, max_runs=2, stream=log,
+                        job=_instant_job)
+    assert outcome.ran == 2
+    lines = log.getvalue().splitlines()
+    ids = [r.run_id for r in expand_runs(_exp(TINY), limit=2)]
+    assert len(lines) == 3 and "\r" not in log.getvalue()
+    assert lines[1].startswith("sweep tiny: 1/2 done") and lines[1].endswith(f"{ids[0]} timeout in 0 s")
+    assert lines[2].startswith("sweep tiny: 2/2 done · 0 failed · 0 remaining")
 
 
 # -- the command ----------------------------------------------------------------------------------

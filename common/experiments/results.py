@@ -38,9 +38,11 @@ __all__ = [
     "RunsFile",
     "collect_groups",
     "colour_key",
+    "compare_results",
     "evaluate_finding",
     "flatten",
     "format_csv",
+    "is_timing_column",
     "parse_runs",
     "render_report",
     "results_rows",
@@ -137,6 +139,42 @@ def _csv_value(value: Any) -> Any:
     if isinstance(value, (list, dict)):
         return json.dumps(value)
     return value
+
+
+def is_timing_column(column: str) -> bool:
+    """A results.csv column that measures the machine, not the mission (`TIMING_FIELDS`, duration_s).
+
+    ``planning_ms.count`` (how many times the planner replanned) is the mission's, not a timing.
+    """
+    from common.mission.summary import TIMING_FIELDS
+
+    if column == "duration_s":
+        return True
+    if column == "planning_ms.count":
+        return False
+    return any(column == f or column.startswith(f"{f}.") for f in TIMING_FIELDS)
+
+
+def compare_results(a_csv: str, b_csv: str) -> list[str]:
+    """Differences between two results.csv texts, timing columns aside; [] when they agree.
+
+    Rows are matched by run_id (the order may differ); each difference is one sentence.
+    """
+    def rows(text: str) -> dict[str, dict[str, str]]:
+        return {r["run_id"]: r for r in csv.DictReader(io.StringIO(text))}
+
+    a, b = rows(a_csv), rows(b_csv)
+    out = [f"run {rid} only in the first" for rid in a if rid not in b]
+    out += [f"run {rid} only in the second" for rid in b if rid not in a]
+    for rid in (r for r in a if r in b):
+        columns = dict.fromkeys([*a[rid], *b[rid]])
+        for col in columns:
+            if is_timing_column(col):
+                continue
+            x, y = a[rid].get(col, ""), b[rid].get(col, "")
+            if x != y:
+                out.append(f"run {rid} {col}: {x!r} != {y!r}")
+    return out
 
 
 # -- statistics -----------------------------------------------------------------------------------
