@@ -403,13 +403,47 @@ def bench_scaling(
 
 def run_bench_command(args: argparse.Namespace) -> int:
     from services.cpu_latency import CpuLatencyHold
+    from services.progress import RunsProgress, Ticker
 
+    # A progress line on a terminal only (stages done, elapsed, what runs now): off a terminal the
+    # result line each stage prints on stdout is the progress.
+    stages = 8 if args.quick else 9  # offline x2, cycle x3, mission, mada up, [memory on large,] scaling
+    shown = not getattr(args, "quiet", False) and sys.stderr.isatty()
+    progress = RunsProgress("bench", stages, stream=sys.stderr if shown else None, redraw_s=1.0,
+                            unit="stages")
     # the same CPU idle setting for the in-process and the distributed figures (`mada up` holds it)
-    with CpuLatencyHold(0) as hold:
-        return _run_bench(args, cpu_latency_held=hold.held)
+    with CpuLatencyHold(0) as hold, Ticker(progress):
+        progress.start()
+        try:
+            return _run_bench(args, cpu_latency_held=hold.held, progress=progress)
+        finally:
+            progress.close()
 
 
-def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool) -> int:
+class _Stages:
+    """Each bench stage: what runs now on the progress line, counted done when it ends."""
+
+    def __init__(self, progress) -> None:
+        self.progress = progress
+        self._t0 = 0.0
+
+    def __call__(self, name: str) -> _Stages:
+        self.progress.current = name
+        return self
+
+    def __enter__(self) -> None:
+        self._t0 = time.monotonic()
+
+    def __exit__(self, *exc) -> None:
+        self.progress.current = ""
+        self.progress.finished(ok=exc[0] is None, duration_s=time.monotonic() - self._t0)
+
+
+def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool, progress=None) -> int:
+    from services.progress import RunsProgress
+
+    progress = progress if progress is not None else RunsProgress("bench", 1)
+    stage = _Stages(progress)
     quick = bool(args.quick)
     repeats = 1 if quick else 3
     seeds = [0] if quick else [0, 1, 2]
@@ -419,24 +453,28 @@ def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool) -> int:
     scaling_s = 5.0 if quick else 60.0
     out: dict = {"machine": machine() | {"cpu_latency_0us_held": cpu_latency_held}, "quick": quick}
     out["machine"]["probe_ms_at_start"] = host_probe()
-    say = print
+    say = progress.print_above
     say(f"machine: {out['machine']['cpu']} ({out['machine']['cores']} cores), "
         f"load {out['machine']['loadavg_at_start']}, probe {out['machine']['probe_ms_at_start']} ms")
 
     out["offline_s"] = {}
     for name in ("small", "large"):
-        out["offline_s"][name] = bench_offline(name, repeats)
+        with stage(f"offline plan {name}"):
+            out["offline_s"][name] = bench_offline(name, repeats)
         say(f"offline {name}: {out['offline_s'][name]} s (median of {repeats})")
 
     out["planning_cycle_ms"] = {}
     for name, people, corridor in (("small", 25, False), ("large", 40, False), ("large", 40, True)):
-        c = bench_cycle(name, people, cycle_s, seeds, fmm_corridor=corridor)
+        with stage(f"planning cycle {name}{' (FMM corridor)' if corridor else ''}"):
+            c = bench_cycle(name, people, cycle_s, seeds, fmm_corridor=corridor)
         key = f"{name}_fmm_corridor" if corridor else name  # the approximate option (`--fmm-corridor`)
         out["planning_cycle_ms"][key] = c
         say(f"planning cycle {key} ({people} people): p50 {c['p50']} ms, p95 {c['p95']} ms")
 
-    m = bench_mission("small", 25, seeds, mission_s)
-    d = bench_distributed("small", 25, seeds[0], mission_s, timeout_s=600.0 if quick else 3600.0)
+    with stage(f"whole mission in process ({len(seeds)} x {mission_s:.0f} s)"):
+        m = bench_mission("small", 25, seeds, mission_s)
+    with stage(f"whole mission with mada up ({mission_s:.0f} s)"):
+        d = bench_distributed("small", 25, seeds[0], mission_s, timeout_s=600.0 if quick else 3600.0)
     if d["wall_s"] is None:
         say(f"mada up failed: {d.get('error', '')}")
     same_seed = m["wall_s_by_seed"][str(seeds[0])]  # the distributed run's seed: a pair of one mission
@@ -458,14 +496,16 @@ def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool) -> int:
         rss = d["rss_mb"]  # the quick run measures the small run's processes
         rss_map = "small"
     else:
-        big = bench_distributed("large", 40, 0, 120.0, timeout_s=3600.0)
+        with stage("memory of mada up on large"):
+            big = bench_distributed("large", 40, 0, 120.0, timeout_s=3600.0)
         rss, rss_map = big["rss_mb"], "large"
     out["rss_mb"] = dict(rss)
     out["rss_mb"]["map"] = rss_map
     out["rss_mb"]["bench_process"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     say(f"peak RSS per process ({rss_map}): {rss}")
 
-    out["scaling"] = bench_scaling("large", scaling_res, 40, scaling_s, 0)
+    with stage("map-size scaling"):
+        out["scaling"] = bench_scaling("large", scaling_res, 40, scaling_s, 0)
     for row in out["scaling"]:
         say(f"scaling {row['map']} @ {row['resolution_m']} m ({row['cells']} cells): "
             f"offline {row['offline_s']} s, cycle p50 {row['cycle_p50_ms']} ms, p95 {row['cycle_p95_ms']} ms")

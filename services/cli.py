@@ -372,6 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="measure planning-cycle and whole-mission timings")
     p.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
+    p.add_argument("--quiet", action="store_true", help="no progress line (there is none off a terminal)")
 
     p = sub.add_parser("sweep", help="run an experiment grid of missions (paper Sec. 8.2, see experiments/)")
     p.add_argument("experiment", type=Path, help="experiment TOML (see experiments/README.md)")

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import statistics
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from typing import TextIO
@@ -131,9 +132,11 @@ def clock(seconds: float) -> str:
 
 def format_runs_progress(
     *, name: str, done: int, total: int, failed: int, skipped: int, elapsed_s: float,
-    durations_s: Sequence[float], slots: int,
+    durations_s: Sequence[float], slots: int, unit: str = "runs",
 ) -> str:
-    """One line: done/total (resumed), failed, remaining, runs per hour, elapsed, ETA.
+    """One line: done/total (resumed), failed, remaining, the rate, elapsed, ETA.
+
+    The rate is in ``unit`` per hour, or per minute from 60 an hour on.
 
     ``done`` counts the resumed runs (``skipped``) too; the rate is of the runs finished since the
     start (``done - skipped`` over ``elapsed_s``). ETA = median run time x ceil(remaining / slots):
@@ -147,7 +150,11 @@ def format_runs_progress(
         eta = clock(statistics.median(durations_s) * math.ceil(remaining / max(slots, 1)))
     else:
         eta = "?"
-    rate = f"{3600 * ran / elapsed_s:.3g} runs/h" if ran and elapsed_s >= 1 else "? runs/h"
+    rate = f"? {unit}/h"
+    if ran and elapsed_s >= 1:
+        per_h = 3600 * ran / elapsed_s
+        value, per = (per_h, "h") if per_h < 60 else (per_h / 60, "min")
+        rate = f"{value:.1f} {unit}/{per}" if value < 100 else f"{value:.0f} {unit}/{per}"
     resumed = f" ({skipped} resumed)" if skipped else ""
     return (f"{name}: {done}/{total} done{resumed} · {failed} failed · {remaining} remaining · {rate} · "
             f"elapsed {clock(elapsed_s)} · ETA {eta}")
@@ -158,27 +165,42 @@ class RunsProgress:
 
     ``stream=None`` is quiet. ``interactive`` (default: the stream is a terminal) redraws one line;
     otherwise each finished run writes one line ending with ``note`` (the run's id and outcome).
+    ``current`` (what runs now) ends a terminal's line. Safe to call from two threads (`Ticker`).
     """
 
     def __init__(self, name: str, total: int, *, skipped: int = 0, slots: int = 1,
                  stream: TextIO | None = None, interactive: bool | None = None,
-                 redraw_s: float = 5.0) -> None:
-        self.name, self.total, self.skipped, self.slots = name, total, skipped, slots
+                 redraw_s: float = 5.0, unit: str = "runs") -> None:
+        self.name, self.total, self.skipped, self.slots, self.unit = name, total, skipped, slots, unit
         self.stream = stream
         self.interactive = bool(stream is not None and (stream.isatty() if interactive is None
                                                         else interactive))
         self.redraw_s = redraw_s
         self.done, self.failed = skipped, 0
         self.durations_s: list[float] = []
+        self.current = ""
         self._t0 = time.monotonic()
         self._last_draw = -math.inf
         self._width = 0
+        self._lock = threading.Lock()
 
     def line(self) -> str:
         return format_runs_progress(
             name=self.name, done=self.done, total=self.total, failed=self.failed, skipped=self.skipped,
             elapsed_s=time.monotonic() - self._t0, durations_s=self.durations_s, slots=self.slots,
+            unit=self.unit,
         )
+
+    def print_above(self, text: str, out: TextIO | None = None) -> None:
+        """Print ``text`` (to ``out``, default stdout) as a line of its own above a terminal's line."""
+        out = out if out is not None else sys.stdout
+        with self._lock:
+            if self.interactive:
+                self._write_unlocked("\r" + " " * self._width + "\r")
+            out.write(text + "\n")
+            out.flush()
+            if self.interactive:
+                self._redraw_unlocked()
 
     def start(self) -> None:
         """The first line (a terminal), or one line saying what is to be done (elsewhere)."""
@@ -208,12 +230,45 @@ class RunsProgress:
             self._write("\n")
 
     def _redraw(self) -> None:
+        with self._lock:
+            self._redraw_unlocked()
+
+    def _redraw_unlocked(self) -> None:
         self._last_draw = time.monotonic()
-        text = self.line()
+        text = self.line() + (f" · now: {self.current}" if self.current else "")
         self._width = max(self._width, len(text))
-        self._write("\r" + text.ljust(self._width))
+        self._write_unlocked("\r" + text.ljust(self._width))
 
     def _write(self, text: str) -> None:
+        with self._lock:
+            self._write_unlocked(text)
+
+    def _write_unlocked(self, text: str) -> None:
         assert self.stream is not None
         self.stream.write(text)
         self.stream.flush()
+
+
+class Ticker:
+    """``with Ticker(progress):`` redraws a terminal's line every ``period_s`` from a thread, for
+    work that blocks for minutes between two `RunsProgress.finished` (a bench stage)."""
+
+    def __init__(self, progress: RunsProgress, period_s: float = 1.0) -> None:
+        self.progress, self.period_s = progress, period_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> Ticker:
+        if self.progress.interactive:
+            self._thread = threading.Thread(target=self._run, name="progress-ticker", daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self.progress.tick()

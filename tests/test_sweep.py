@@ -289,12 +289,15 @@ def test_progress_line() -> None:
     # 1 run in 65 s = 55.4 runs/h; 7 left in rounds of 2: 4 x the median 20 s
     assert line == ("sweep t: 3/10 done (2 resumed) · 1 failed · 7 remaining · 55.4 runs/h · "
                     "elapsed 0:01:05 · ETA 0:01:20")
+    fast = format_runs_progress(name="bench", done=5, total=8, failed=0, skipped=0, elapsed_s=20,
+                                durations_s=[4.0], slots=1, unit="stages")
+    assert "3 remaining · 15.0 stages/min · elapsed 0:00:20 · ETA 0:00:12" in fast  # 900/h
     first = format_runs_progress(name="t", done=0, total=4, failed=0, skipped=0, elapsed_s=0,
                                  durations_s=[], slots=1)
     assert first.endswith("4 remaining · ? runs/h · elapsed 0:00:00 · ETA ?")
     last = format_runs_progress(name="t", done=4, total=4, failed=0, skipped=0, elapsed_s=3600,
                                 durations_s=[900.0], slots=1)
-    assert "0 remaining · 4 runs/h" in last and last.endswith("ETA 0:00:00")
+    assert "0 remaining · 4.0 runs/h" in last and last.endswith("ETA 0:00:00")
 
 
 class _Stream(io.StringIO):
