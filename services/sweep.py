@@ -358,24 +358,44 @@ def _install_sigterm():
 
 def write_outputs(exp: Experiment, runs: Sequence[RunSpec], out: Path) -> dict[tuple[str, ...], str]:
     """results.csv, plots/*.png and report.md from runs.jsonl; returns grouping -> plot path (relative)."""
-    from common.experiments.results import collect_groups
     from services.output_files import write_atomic
-    from services.viz.sweep_plots import sweep_figure
 
     records = parse_runs((out / RUNS_FILE).read_bytes()).records
     write_atomic(out / "results.csv", format_csv(results_rows(runs, records)))
+    plots = write_plots(exp, runs, records, out)
+    write_atomic(out / "report.md", render_report(exp, runs, records, plots=plots))  # last
+    return plots
+
+
+def write_plots(exp: Experiment, runs: Sequence[RunSpec], records: dict[str, dict],
+                out: Path) -> dict[tuple[str, ...], str]:
+    """plots/by_<keys>.png for each grouping of ``exp``; returns grouping -> path relative to ``out``."""
+    from common.experiments.results import collect_groups
+    from services.viz.sweep_plots import key_name, sweep_figure
+
+    one_strategy = None if "strategy" in exp.grid_keys or not runs else str(runs[0].config.get("strategy"))
     plots: dict[tuple[str, ...], str] = {}
     for keys in exp.groupings or ((),):
         groups = collect_groups(exp, runs, records, keys)
         if not groups:
             continue
         rel = f"plots/by_{'_'.join(keys) or 'all'}.png"
-        fig = f" ({exp.figure})" if exp.figure else ""
-        title = f"{exp.name}{fig} by {' / '.join(keys) or 'all'}"
-        sweep_figure(groups, out / rel, title=title)
+        head = f"{exp.figure} ({exp.name})" if exp.figure else exp.name
+        by = " and ".join(key_name(k).lower() for k in keys) or "all together"
+        sweep_figure(groups, out / rel, title=f"{head}: missions grouped by {by}", strategy=one_strategy)
         plots[keys] = rel
-    write_atomic(out / "report.md", render_report(exp, runs, records, plots=plots))  # last
     return plots
+
+
+def runs_of_records(records: dict[str, dict]) -> list[RunSpec]:
+    """The runs as the records in runs.jsonl describe them (their params, seed and config), in
+    file order: for redrawing a sweep made by older code, whose run ids today's defaults would not
+    give again."""
+    from types import MappingProxyType
+
+    return [RunSpec(rid, int(rec["seed"]), MappingProxyType(dict(rec["params"])),
+                    MappingProxyType(dict(rec.get("config") or {})))
+            for rid, rec in records.items() if "params" in rec and "seed" in rec]
 
 
 def run_sweep_command(args: argparse.Namespace) -> int:

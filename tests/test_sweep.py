@@ -283,6 +283,43 @@ def test_sweep_figure_writes_a_png(tmp_path: Path) -> None:
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_sweep_figure_speaks_words_names_every_mark_and_marks_collisions() -> None:
+    import matplotlib.pyplot as plt
+
+    from services.viz.sweep_plots import PANELS, STRATEGY_COLOURS, build_sweep_figure
+
+    exp = _exp(STRAT.replace('map = ["small"]', 'map = ["small"]\nobstacles = ["non_dense", "dense"]'))
+    values = {(s, k): (0.2 + 0.1 * k, k == 0) for s in ("greedy", "mada") for k in range(3)}
+    runs, records = _fake(exp, values)
+    groups = collect_groups(exp, runs, records, ("obstacles",))
+    assert [g.collided["monitored_ratio"].tolist() for g in groups] == [[True, False, False]] * 4
+    fig = build_sweep_figure(groups, title="Fig. 18 (s): missions grouped by people")
+    try:
+        legend = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert legend[:2] == ["Greedy (6 missions)", "MADA (6 missions)"]
+        assert any(t.startswith("cross: a mission that") for t in legend)
+        assert {"line: median", "triangle: mean"} <= set(legend)
+        axes = fig.axes
+        assert [ax.get_title() for ax in axes] == [title for title, _ in PANELS.values()]
+        assert all(ax.get_ylabel().endswith(("(%)", "(m)", "(s)", "(ms)")) for ax in axes)
+        ticks = [t.get_text() for t in axes[0].get_xticklabels()]
+        assert ticks == ["non-dense", "dense"] and axes[0].get_xlabel() == "People"
+        # one black cross per collided run on the panels a collision explains, none on planning time
+        def crosses(ax):
+            return sum(len(c.get_offsets()) for c in ax.collections if c.get_offsets().size)
+        assert crosses(axes[0]) == 4 and crosses(axes[5]) == 0
+        faces = {matplotlib_hex(p.get_facecolor()) for p in axes[1].patches}
+        assert faces == {STRATEGY_COLOURS["greedy"], STRATEGY_COLOURS["mada"]}
+    finally:
+        plt.close(fig)
+
+
+def matplotlib_hex(rgba) -> str:
+    import matplotlib.colors
+
+    return matplotlib.colors.to_hex(rgba[:3])
+
+
 def test_progress_line() -> None:
     line = format_runs_progress(name="sweep t", done=3, total=10, failed=1, skipped=2, elapsed_s=65,
                                 durations_s=[10.0, 30.0, 20.0], slots=2)

@@ -200,9 +200,15 @@ def statistic(values: np.ndarray, stat: str) -> float | None:
 
 def metric_values(rows: Iterable[Mapping[str, Any]], metric: str) -> np.ndarray:
     """The metric over finished runs, skipping missing values (e.g. no person ever seen)."""
+    return _values_and_collided(rows, metric)[0]
+
+
+def _values_and_collided(rows: Iterable[Mapping[str, Any]], metric: str) -> tuple[np.ndarray, np.ndarray]:
+    """`metric_values` and, aligned with them, whether each of those runs ended in a collision."""
     column = METRICS[metric].column
-    vals = [float(r[column]) for r in rows if r.get("status") == "ok" and r.get(column) is not None]
-    return np.asarray(vals, dtype=np.float64)
+    kept = [r for r in rows if r.get("status") == "ok" and r.get(column) is not None]
+    return (np.asarray([float(r[column]) for r in kept], dtype=np.float64),
+            np.asarray([bool(r.get("collided")) for r in kept], dtype=bool))
 
 
 @dataclass(frozen=True)
@@ -213,6 +219,8 @@ class GroupValues:
     n_ok: int  # finished runs
     n_failed: int  # runs that raised
     values: dict[str, np.ndarray] = field(default_factory=dict)  # metric -> values (unscaled)
+    collided: dict[str, np.ndarray] = field(default_factory=dict)  # metric -> bool per value: run collided
+    params: Mapping[str, Any] = field(default_factory=dict)  # the group's grid values (keys -> value)
 
 
 def colour_key(exp: Experiment, keys: Sequence[str]) -> str | None:
@@ -251,8 +259,11 @@ def collect_groups(
         label, colour = names[i]
         members = buckets[names[i]]
         ok = sum(r.get("status") == "ok" for r in members)
-        values = {m: metric_values(members, m) for m in METRICS}
-        out.append(GroupValues(keys, label, colour, ok, len(members) - ok, values))
+        pairs = {m: _values_and_collided(members, m) for m in METRICS}
+        params = {k: members[0][f"{PARAM_PREFIX}{k}"] for k in keys}
+        values = {m: v for m, (v, _) in pairs.items()}
+        collided = {m: c for m, (_, c) in pairs.items()}
+        out.append(GroupValues(keys, label, colour, ok, len(members) - ok, values, collided, params))
     return out
 
 
