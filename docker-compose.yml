@@ -2,6 +2,7 @@
 #   make secrets                                     # once: the router's users and each service's credentials
 #   docker compose up --exit-code-from simulator     # one simulated mission; the stack stops with it
 #   MADA_MAP=large MADA_SEED=3 MADA_MAX_TIME=120 docker compose up --exit-code-from simulator
+#   MADA_VIEWER=rerun+http://host.docker.internal:9876/proxy docker compose up ...   # live, to `rerun` here
 # Outputs: ./out/compose/summary.json (+ trajectory.csv), ./recordings/<mission_id>/<service>.rrd
 # (`rerun recordings/<id>/*.rrd` merges them), owned by the host user who ran `make secrets`.
 #
@@ -45,6 +46,11 @@ x-service: &service
     MADA_WRITABLE: /recordings:/state  # folders the entrypoint gives to the host user
     MADA_HEARTBEAT: /tmp/mada-heartbeat  # rewritten every 2 s while announced and connected
     MADA_STATE_KEY_FILE: /run/secrets/state.key  # signs the snapshots; outside /state, kept across ups
+    # a live view: empty = recordings in ./recordings; rerun+http://host.docker.internal:9876/proxy =
+    # stream to a Rerun viewer on this host (`rerun` there listens on 0.0.0.0:9876), no .rrd files
+    MADA_VIEWER: ${MADA_VIEWER:-}
+  extra_hosts:
+    - "host.docker.internal:host-gateway"  # the host, from a container (Linux; Docker Desktop has it)
   volumes:
     - ./recordings:/recordings
     - ./out/state:/state

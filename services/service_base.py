@@ -66,8 +66,9 @@ def add_service_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-rrd", action="store_true", help="do not write a recording")
     p.add_argument(
         "--viewer",
-        default=os.environ.get("MADA_VIEWER"),
-        help="stream to a running Rerun viewer at this gRPC URL instead of a file",
+        default=os.environ.get("MADA_VIEWER") or None,  # empty (compose's default): files
+        help="stream to a running Rerun viewer at this gRPC URL instead of a file "
+        "(rerun+http://HOST:9876/proxy; env MADA_VIEWER)",
     )
     p.add_argument(
         "--startup-timeout", type=positive_seconds, default=120.0,

@@ -232,6 +232,22 @@ def test_simulator_command_parses_with_its_own_options(compose, monkeypatch):
     assert str(args.state_dir) == "/state"
 
 
+def test_every_service_can_stream_to_a_viewer_on_the_host(compose, monkeypatch):
+    """MADA_VIEWER (empty by default: recordings) reaches every service, and host.docker.internal
+    names the host from a container, where `rerun` listens for a live view."""
+    from services.service_base import ServiceParser, add_service_options
+
+    for name, svc in _mada_services(compose).items():
+        assert svc["environment"]["MADA_VIEWER"] == "${MADA_VIEWER:-}", name
+        assert "host.docker.internal:host-gateway" in svc.get("extra_hosts", []), name
+    url = "rerun+http://host.docker.internal:9876/proxy"
+    for value, expected in (("", None), (url, url)):
+        monkeypatch.setenv("MADA_VIEWER", value)
+        parser = ServiceParser(prog="mada-planner")
+        add_service_options(parser)
+        assert parser.parse_args([]).viewer == expected
+
+
 def test_bridge_command_parses_and_runs_the_planning_services_in_real_time(compose, monkeypatch):
     from services.bridge.service import bridge_config, configure
     from services.service_base import ServiceParser, add_service_options
