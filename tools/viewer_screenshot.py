@@ -8,6 +8,12 @@ so that no hover tooltip covers the map). Mesa's OpenGL driver (llvmpipe) does n
 viewer needs R32Float render targets. The viewer takes the screenshot itself once the recording
 is loaded (``rerun --screenshot-to``), with the blueprint the recording carries: the view opens at
 the end of the mission (the time panel follows the newest step).
+
+`screenshot_stats` / `looks_loaded` tell a viewer that shows a mission from one that shows nothing
+(tests/test_viewer_screenshot.py): the viewer's dark theme is nearly black where no data is drawn,
+while the map view of a mission is mostly light (free space) with dark walls and coloured layers.
+Measured at 1200x800 (a 12 s mission on ``small``; a recording with one text line): light pixels
+29.6 % vs 1.1 %, luminance standard deviation 84 vs 22.
 """
 
 from __future__ import annotations
@@ -45,6 +51,28 @@ def screenshot(
     if proc.returncode != 0 or not out.exists():
         raise RuntimeError(f"the viewer did not save {out} (exit {proc.returncode}):\n{proc.stderr[-2000:]}")
     return out
+
+
+LIGHT = 150  # luminance (0-255) above which a pixel counts as light
+MIN_LIGHT_SHARE = 0.10  # a loaded mission: ~30 %; an empty view: ~1 % (text only)
+MIN_LUMINANCE_STD = 45.0  # a loaded mission: ~84; an empty view: ~22
+
+
+def screenshot_stats(png: Path) -> dict[str, float]:
+    """Share of light pixels, luminance standard deviation and distinct colours (8 levels per channel)."""
+    import numpy as np
+    from PIL import Image
+
+    rgb = np.asarray(Image.open(png).convert("RGB"), dtype=np.float64)
+    lum = rgb @ np.array([0.299, 0.587, 0.114])
+    colours = np.unique((rgb // 32).astype(np.uint8).reshape(-1, 3), axis=0)
+    return {"light_share": float((lum > LIGHT).mean()), "luminance_std": float(lum.std()),
+            "colours": float(len(colours)), "width": float(rgb.shape[1]), "height": float(rgb.shape[0])}
+
+
+def looks_loaded(stats: dict[str, float]) -> bool:
+    """Whether a screenshot shows data (a map), not only the viewer's empty dark panels."""
+    return stats["light_share"] >= MIN_LIGHT_SHARE and stats["luminance_std"] >= MIN_LUMINANCE_STD
 
 
 def main() -> int:
