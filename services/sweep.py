@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import hashlib
+import logging
 import math
 import multiprocessing
 import os
@@ -185,6 +186,23 @@ def _dask_client(scheduler: str | None):
         raise ConfigError(f"cannot connect to the dask scheduler at {scheduler}: {exc}") from None
 
 
+# distributed's client logs a lost scheduler as tracebacks at ERROR; the sweep says it in one line
+_DASK_CLIENT_LOGGERS = ("distributed.client", "distributed.comm")
+
+
+def _mute_dask_client_logs() -> dict[str, int]:
+    """Raise the dask client's loggers to CRITICAL; returns the old levels for `_restore_levels`."""
+    old = {name: logging.getLogger(name).level for name in _DASK_CLIENT_LOGGERS}
+    for name in _DASK_CLIENT_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    return old
+
+
+def _restore_levels(old: dict[str, int]) -> None:
+    for name, level in old.items():
+        logging.getLogger(name).setLevel(level)
+
+
 def _dask_slots(client) -> int:
     """Worker threads the cluster has now (workers may come and go during a sweep); at least 1."""
     try:
@@ -246,6 +264,7 @@ def run_sweep(
     _check_registries(runs, exp.source)
     client = _dask_client(scheduler) if executor == "dask" else None
     code = code_fingerprint() if client is not None else None
+    levels = _mute_dask_client_logs() if client is not None else {}
     try:
         if client is not None:
             _check_workers(client, code, str(scheduler))
@@ -253,6 +272,7 @@ def run_sweep(
     except BaseException:
         if client is not None:
             client.close()
+        _restore_levels(levels)
         raise
     runs_path = out / RUNS_FILE
     state = parse_runs(runs_path.read_bytes() if runs_path.exists() else b"")
@@ -320,6 +340,7 @@ def run_sweep(
                 pool.shutdown(wait=False)
         if client is not None:
             client.close()
+        _restore_levels(levels)
     progress.close()
     if lost:
         raise ConfigError(f"lost the dask scheduler at {scheduler} after {ran} run(s); the finished ones "

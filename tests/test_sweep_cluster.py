@@ -100,11 +100,8 @@ def _worker_names(client) -> dict[str, str]:
     return {addr: str(w.get("name")) for addr, w in client.scheduler_info()["workers"].items()}
 
 
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory) -> Iterator[Cluster]:
-    if not DASK.is_file():
-        pytest.skip(f"no dask command next to {sys.executable}")
-    logs = tmp_path_factory.mktemp("dask")
+def _start_cluster(logs: Path, workers: int) -> Cluster:
+    """`dask scheduler` on a free loopback port and ``workers`` `dask worker`s, all registered."""
     port = _free_port()
     sched = subprocess.Popen(
         [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
@@ -119,15 +116,31 @@ def cluster(tmp_path_factory) -> Iterator[Cluster]:
                 return s.connect_ex(("127.0.0.1", port)) == 0
 
         _wait_for("the scheduler to listen", listening, 60)
-        for name in ("w1", "w2"):
-            c.start_worker(name)
+        for i in range(workers):
+            c.start_worker(f"w{i + 1}")
         with c.client() as client:
-            client.wait_for_workers(2, timeout=120)
+            client.wait_for_workers(workers, timeout=120)
+    except BaseException:
+        _stop_cluster(c)
+        raise
+    return c
+
+
+def _stop_cluster(c: Cluster) -> None:
+    for proc in c.workers.values():
+        _kill_group(proc)
+    _kill_group(c.scheduler)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory) -> Iterator[Cluster]:
+    if not DASK.is_file():
+        pytest.skip(f"no dask command next to {sys.executable}")
+    c = _start_cluster(tmp_path_factory.mktemp("dask"), 2)
+    try:
         yield c
     finally:
-        for proc in c.workers.values():
-            _kill_group(proc)
-        _kill_group(sched)
+        _stop_cluster(c)
 
 
 @pytest.fixture(scope="module")
@@ -235,3 +248,44 @@ def test_a_worker_with_other_code_is_refused(cluster: Cluster, grid_file: Path, 
         assert not (tmp_path / "out" / "runs.jsonl").exists()
     finally:
         _kill_group(cluster.workers.pop("stale"))
+
+
+def test_a_lost_scheduler_is_one_line_and_a_rerun_resumes(grid_file: Path, local_results: str,
+                                                          tmp_path: Path) -> None:
+    if not DASK.is_file():
+        pytest.skip(f"no dask command next to {sys.executable}")
+    (tmp_path / "first").mkdir()
+    first = _start_cluster(tmp_path / "first", 1)
+    try:
+        argv = _sweep_argv(grid_file, tmp_path / "out", "--executor", "dask", "--scheduler", first.address,
+                           "--max-runs", "2")  # two missions, one after the other on one worker
+        proc = subprocess.Popen(argv, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        runs = tmp_path / "out" / "runs.jsonl"
+        try:
+            _wait_for("a first run", lambda: runs.exists() and runs.read_bytes().count(b"\n") >= 1, 180)
+            os.killpg(first.scheduler.pid, signal.SIGKILL)
+            _, err = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    finally:
+        _stop_cluster(first)
+    assert proc.returncode == 2, err[-2000:]
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("mada: error: lost the dask scheduler at ")
+    done_before = runs.read_bytes()
+    assert done_before.endswith(b"\n") and done_before.count(b"\n") == 1
+    (tmp_path / "second").mkdir()
+    second = _start_cluster(tmp_path / "second", 1)  # a new scheduler: the same command resumes
+    try:
+        again = _sweep(grid_file, tmp_path / "out", "--executor", "dask", "--scheduler", second.address,
+                       "--max-runs", "2")
+    finally:
+        _stop_cluster(second)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert runs.read_bytes().startswith(done_before)  # the run done before was not run again
+    assert _ids_in(runs) == sorted(r.run_id for r in expand_runs(load_experiment(grid_file), limit=2))
+    local = "\n".join(local_results.splitlines()[:3]) + "\n"  # header + the first two runs
+    assert compare_results(local, (tmp_path / "out" / "results.csv").read_text()) == []
