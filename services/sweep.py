@@ -282,7 +282,7 @@ def run_sweep(
     if jobs is None:
         jobs = _dask_slots(client) if client is not None else (os.cpu_count() or 1)
     progress = RunsProgress(f"sweep {exp.name}", len(runs), skipped=len(runs) - len(todo), slots=jobs,
-                            stream=stream)
+                            stream=stream, redraw_s=1.0)
     writer = _RunsWriter(runs_path, state.valid_bytes)
     ran = failed = 0
     interrupted = lost = False
@@ -402,8 +402,8 @@ def write_plots(exp: Experiment, runs: Sequence[RunSpec], records: dict[str, dic
             continue
         rel = f"plots/by_{'_'.join(keys) or 'all'}.png"
         head = f"{exp.figure} ({exp.name})" if exp.figure else exp.name
-        by = " and ".join(key_name(k).lower() for k in keys) or "all together"
-        sweep_figure(groups, out / rel, title=f"{head}: missions grouped by {by}", strategy=one_strategy)
+        by = f"grouped by {' and '.join(key_name(k).lower() for k in keys)}" if keys else "all together"
+        sweep_figure(groups, out / rel, title=f"{head}: missions {by}", strategy=one_strategy)
         plots[keys] = rel
     return plots
 

@@ -180,6 +180,7 @@ def build_sweep_figure(groups: Sequence[GroupValues], *, title: str, strategy: s
         if keys:
             ax.set_xlabel(" / ".join(key_name(k) for k in keys), fontsize=9)
         ax.grid(axis="y", alpha=0.3)
+        ax.ticklabel_format(axis="y", useOffset=False)  # 1.3586 m, not 0.0006 + 1.358
         if m.scale == 100.0:
             ax.set_ylim(0, 108)
     fig.legend(handles=_legend(groups, box_strategy, palette, any_collision), loc="outside right upper",
