@@ -1,14 +1,23 @@
-"""A progress line for long missions on stderr: simulated time, monitored share, rate, ETA.
+"""Progress lines on stderr for the long commands.
 
-On a terminal the line is redrawn in place (at most 4 times a second); elsewhere (a log file, CI)
-one line is written every 10 % of the mission. The ETA is the simulated time left at the rate so
-far (an upper bound: a mission may end early, complete, stuck or in a collision).
+- `MissionProgress` (`mada mission`, `mada up`): simulated time, monitored share, rate, ETA. On a
+  terminal the line is redrawn in place (at most 4 times a second); elsewhere (a log file, CI) one
+  line is written every 10 % of the mission. The ETA is the simulated time left at the rate so far
+  (an upper bound: a mission may end early, complete, stuck or in a collision).
+- `RunsProgress` (`mada sweep`, `mada bench`): runs done / failed / remaining out of a known total,
+  the rate in runs per hour and an ETA. On a terminal the line is redrawn in place (and every few
+  seconds while nothing finishes, so that elapsed time moves); elsewhere one line per finished run
+  and nothing in between.
 """
 
 from __future__ import annotations
 
+import math
+import statistics
 import sys
+import threading
 import time
+from collections.abc import Sequence
 from typing import TextIO
 
 
@@ -112,3 +121,154 @@ def end_line(summary: dict) -> str:
     }.get(reason, f"ended: {reason}")
     t, share, wall = (summary.get(k) or 0.0 for k in ("mission_time_s", "monitored_ratio", "wall_time_s"))
     return f"mission {words} at {t:.1f} s, monitored {100 * share:.1f} %, wall {wall:.1f} s"
+
+
+# -- runs of a sweep or a bench -------------------------------------------------------------------
+def clock(seconds: float) -> str:
+    """h:mm:ss."""
+    s = max(0, round(seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+def format_runs_progress(
+    *, name: str, done: int, total: int, failed: int, skipped: int, elapsed_s: float,
+    durations_s: Sequence[float], slots: int, unit: str = "runs",
+) -> str:
+    """One line: done/total (resumed), failed, remaining, the rate, elapsed, ETA.
+
+    The rate is in ``unit`` per hour, or per minute from 60 an hour on.
+
+    ``done`` counts the resumed runs (``skipped``) too; the rate is of the runs finished since the
+    start (``done - skipped`` over ``elapsed_s``). ETA = median run time x ceil(remaining / slots):
+    the runs left in rounds of ``slots`` parallel runs (jobs, or the cluster's worker threads).
+    """
+    remaining = total - done
+    ran = done - skipped
+    if remaining <= 0:
+        eta = clock(0)
+    elif durations_s:
+        eta = clock(statistics.median(durations_s) * math.ceil(remaining / max(slots, 1)))
+    else:
+        eta = "?"
+    rate = f"? {unit}/h"
+    if ran and elapsed_s >= 1:
+        per_h = 3600 * ran / elapsed_s
+        value, per = (per_h, "h") if per_h < 60 else (per_h / 60, "min")
+        rate = f"{value:.1f} {unit}/{per}" if value < 100 else f"{value:.0f} {unit}/{per}"
+    resumed = f" ({skipped} resumed)" if skipped else ""
+    return (f"{name}: {done}/{total} done{resumed} · {failed} failed · {remaining} remaining · {rate} · "
+            f"elapsed {clock(elapsed_s)} · ETA {eta}")
+
+
+class RunsProgress:
+    """Counts finished runs out of ``total``; `finished` after each, `tick` while waiting, `close`.
+
+    ``stream=None`` is quiet. ``interactive`` (default: the stream is a terminal) redraws one line;
+    otherwise each finished run writes one line ending with ``note`` (the run's id and outcome).
+    ``current`` (what runs now) ends a terminal's line. Safe to call from two threads (`Ticker`).
+    """
+
+    def __init__(self, name: str, total: int, *, skipped: int = 0, slots: int = 1,
+                 stream: TextIO | None = None, interactive: bool | None = None,
+                 redraw_s: float = 5.0, unit: str = "runs") -> None:
+        self.name, self.total, self.skipped, self.slots, self.unit = name, total, skipped, slots, unit
+        self.stream = stream
+        self.interactive = bool(stream is not None and (stream.isatty() if interactive is None
+                                                        else interactive))
+        self.redraw_s = redraw_s
+        self.done, self.failed = skipped, 0
+        self.durations_s: list[float] = []
+        self.current = ""
+        self._t0 = time.monotonic()
+        self._last_draw = -math.inf
+        self._width = 0
+        self._lock = threading.Lock()
+
+    def line(self) -> str:
+        return format_runs_progress(
+            name=self.name, done=self.done, total=self.total, failed=self.failed, skipped=self.skipped,
+            elapsed_s=time.monotonic() - self._t0, durations_s=self.durations_s, slots=self.slots,
+            unit=self.unit,
+        )
+
+    def print_above(self, text: str, out: TextIO | None = None) -> None:
+        """Print ``text`` (to ``out``, default stdout) as a line of its own above a terminal's line."""
+        out = out if out is not None else sys.stdout
+        with self._lock:
+            if self.interactive:
+                self._write_unlocked("\r" + " " * self._width + "\r")
+            out.write(text + "\n")
+            out.flush()
+            if self.interactive:
+                self._redraw_unlocked()
+
+    def start(self) -> None:
+        """The first line (a terminal), or one line saying what is to be done (elsewhere)."""
+        if self.interactive:
+            self._redraw()
+        elif self.stream is not None:
+            self._write(self.line() + "\n")
+
+    def finished(self, *, ok: bool, duration_s: float | None = None, note: str = "") -> None:
+        self.done += 1
+        self.failed += not ok
+        if duration_s is not None:
+            self.durations_s.append(float(duration_s))
+        if self.interactive:
+            self._redraw()
+        elif self.stream is not None:
+            self._write(self.line() + (f" · {note}" if note else "") + "\n")
+
+    def tick(self) -> None:
+        """While waiting: a terminal's line is redrawn every ``redraw_s``; nothing elsewhere."""
+        if self.interactive and time.monotonic() - self._last_draw >= self.redraw_s:
+            self._redraw()
+
+    def close(self) -> None:
+        if self.interactive:
+            self._redraw()
+            self._write("\n")
+
+    def _redraw(self) -> None:
+        with self._lock:
+            self._redraw_unlocked()
+
+    def _redraw_unlocked(self) -> None:
+        self._last_draw = time.monotonic()
+        text = self.line() + (f" · now: {self.current}" if self.current else "")
+        self._width = max(self._width, len(text))
+        self._write_unlocked("\r" + text.ljust(self._width))
+
+    def _write(self, text: str) -> None:
+        with self._lock:
+            self._write_unlocked(text)
+
+    def _write_unlocked(self, text: str) -> None:
+        assert self.stream is not None
+        self.stream.write(text)
+        self.stream.flush()
+
+
+class Ticker:
+    """``with Ticker(progress):`` redraws a terminal's line every ``period_s`` from a thread, for
+    work that blocks for minutes between two `RunsProgress.finished` (a bench stage)."""
+
+    def __init__(self, progress: RunsProgress, period_s: float = 1.0) -> None:
+        self.progress, self.period_s = progress, period_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> Ticker:
+        if self.progress.interactive:
+            self._thread = threading.Thread(target=self._run, name="progress-ticker", daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self.progress.tick()

@@ -4,6 +4,7 @@ the local and dask executors, interruption."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import signal
 import subprocess
@@ -27,7 +28,8 @@ from common.experiments.results import (
     render_report,
     results_rows,
 )
-from services.sweep import format_progress, run_sweep
+from services.progress import RunsProgress, format_runs_progress
+from services.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = {"small": {"non_dense": 10, "dense": 25}, "large": {"non_dense": 20, "dense": 40}}
@@ -281,12 +283,111 @@ def test_sweep_figure_writes_a_png(tmp_path: Path) -> None:
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_sweep_figure_speaks_words_names_every_mark_and_marks_collisions() -> None:
+    import matplotlib.pyplot as plt
+
+    from services.viz.sweep_plots import PANELS, STRATEGY_COLOURS, build_sweep_figure
+
+    exp = _exp(STRAT.replace('map = ["small"]', 'map = ["small"]\nobstacles = ["non_dense", "dense"]'))
+    values = {(s, k): (0.2 + 0.1 * k, k == 0) for s in ("greedy", "mada") for k in range(3)}
+    runs, records = _fake(exp, values)
+    groups = collect_groups(exp, runs, records, ("obstacles",))
+    assert [g.collided["monitored_ratio"].tolist() for g in groups] == [[True, False, False]] * 4
+    fig = build_sweep_figure(groups, title="Fig. 18 (s): missions grouped by people")
+    try:
+        legend = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert legend[:2] == ["Greedy (6 missions)", "MADA (6 missions)"]
+        assert any(t.startswith("cross: a mission that") for t in legend)
+        assert {"line: median", "triangle: mean"} <= set(legend)
+        axes = fig.axes
+        assert [ax.get_title() for ax in axes] == [title for title, _ in PANELS.values()]
+        assert all(ax.get_ylabel().endswith(("(%)", "(m)", "(s)", "(ms)")) for ax in axes)
+        ticks = [t.get_text() for t in axes[0].get_xticklabels()]
+        assert ticks == ["non-dense", "dense"] and axes[0].get_xlabel() == "People"
+        # one black cross per collided run on the panels a collision explains, none on planning time
+        def crosses(ax):
+            return sum(len(c.get_offsets()) for c in ax.collections if c.get_offsets().size)
+        assert crosses(axes[0]) == 4 and crosses(axes[5]) == 0
+        faces = {matplotlib_hex(p.get_facecolor()) for p in axes[1].patches}
+        assert faces == {STRATEGY_COLOURS["greedy"], STRATEGY_COLOURS["mada"]}
+    finally:
+        plt.close(fig)
+
+
+def matplotlib_hex(rgba) -> str:
+    import matplotlib.colors
+
+    return matplotlib.colors.to_hex(rgba[:3])
+
+
 def test_progress_line() -> None:
-    line = format_progress(name="t", done=3, total=10, failed=1, skipped=2, elapsed_s=65,
-                           durations_s=[10.0, 30.0, 20.0], jobs=2)
-    assert line == "sweep t: 3/10 done (2 resumed), 1 failed, elapsed 0:01:05, ETA 0:01:20"
-    assert format_progress(name="t", done=0, total=4, failed=0, skipped=0, elapsed_s=0,
-                           durations_s=[], jobs=1).endswith("ETA ?")
+    line = format_runs_progress(name="sweep t", done=3, total=10, failed=1, skipped=2, elapsed_s=65,
+                                durations_s=[10.0, 30.0, 20.0], slots=2)
+    # 1 run in 65 s = 55.4 runs/h; 7 left in rounds of 2: 4 x the median 20 s
+    assert line == ("sweep t: 3/10 done (2 resumed) · 1 failed · 7 remaining · 55.4 runs/h · "
+                    "elapsed 0:01:05 · ETA 0:01:20")
+    fast = format_runs_progress(name="bench", done=5, total=8, failed=0, skipped=0, elapsed_s=20,
+                                durations_s=[4.0], slots=1, unit="stages")
+    assert "3 remaining · 15.0 stages/min · elapsed 0:00:20 · ETA 0:00:12" in fast  # 900/h
+    first = format_runs_progress(name="t", done=0, total=4, failed=0, skipped=0, elapsed_s=0,
+                                 durations_s=[], slots=1)
+    assert first.endswith("4 remaining · ? runs/h · elapsed 0:00:00 · ETA ?")
+    last = format_runs_progress(name="t", done=4, total=4, failed=0, skipped=0, elapsed_s=3600,
+                                durations_s=[900.0], slots=1)
+    assert "0 remaining · 4.0 runs/h" in last and last.endswith("ETA 0:00:00")
+
+
+class _Stream(io.StringIO):
+    def __init__(self, tty: bool) -> None:
+        super().__init__()
+        self.tty = tty
+
+    def isatty(self) -> bool:
+        return self.tty
+
+
+def test_runs_progress_one_line_per_run_off_a_terminal_and_redrawn_on_one() -> None:
+    log = _Stream(tty=False)
+    p = RunsProgress("sweep t", 3, skipped=1, stream=log)
+    p.start()
+    p.tick()  # nothing while waiting, off a terminal
+    p.finished(ok=True, duration_s=4.0, note="abc timeout in 4 s")
+    p.finished(ok=False, note="def FAILED")
+    p.close()
+    lines = log.getvalue().split("\n")
+    assert "\r" not in log.getvalue() and lines[-1] == "" and len(lines) == 4
+    assert lines[0].startswith("sweep t: 1/3 done (1 resumed) · 0 failed · 2 remaining")
+    assert lines[1].startswith("sweep t: 2/3 done") and lines[1].endswith(" · abc timeout in 4 s")
+    assert "1 failed · 0 remaining" in lines[2] and lines[2].endswith("def FAILED")
+    term = _Stream(tty=True)
+    p = RunsProgress("sweep t", 2, stream=term, redraw_s=0.0)
+    p.start()
+    p.tick()
+    p.finished(ok=True, duration_s=1.0, note="not shown on a terminal")
+    p.close()
+    text = term.getvalue()
+    assert text.count("\n") == 1 and text.endswith("\n") and text.count("\r") == 4
+    assert "not shown" not in text and "1/2 done" in text and text.rstrip().endswith("ETA 0:00:01")
+    quiet = RunsProgress("sweep t", 2, stream=None)
+    quiet.start(), quiet.finished(ok=True), quiet.close()  # no stream, no output, no error
+    assert quiet.done == 1
+
+
+def _instant_job(spec: dict) -> dict:
+    """A stand-in for `execute_run` (module level: the local pool pickles it by name)."""
+    return {**spec, "status": "ok", "summary": {"end_reason": "timeout"}, "duration_s": 0.5}
+
+
+def test_sweep_progress_off_a_terminal_names_each_run(tmp_path: Path) -> None:
+    log = _Stream(tty=False)
+    outcome = run_sweep(_exp(TINY), out=tmp_path / "o", jobs=1, max_runs=2, stream=log,
+                        job=_instant_job)
+    assert outcome.ran == 2
+    lines = log.getvalue().splitlines()
+    ids = [r.run_id for r in expand_runs(_exp(TINY), limit=2)]
+    assert len(lines) == 3 and "\r" not in log.getvalue()
+    assert lines[1].startswith("sweep tiny: 1/2 done") and lines[1].endswith(f"{ids[0]} timeout in 0 s")
+    assert lines[2].startswith("sweep tiny: 2/2 done · 0 failed · 0 remaining")
 
 
 # -- the command ----------------------------------------------------------------------------------

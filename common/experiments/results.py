@@ -38,9 +38,11 @@ __all__ = [
     "RunsFile",
     "collect_groups",
     "colour_key",
+    "compare_results",
     "evaluate_finding",
     "flatten",
     "format_csv",
+    "is_timing_column",
     "parse_runs",
     "render_report",
     "results_rows",
@@ -139,6 +141,42 @@ def _csv_value(value: Any) -> Any:
     return value
 
 
+def is_timing_column(column: str) -> bool:
+    """A results.csv column that measures the machine, not the mission (`TIMING_FIELDS`, duration_s).
+
+    ``planning_ms.count`` (how many times the planner replanned) is the mission's, not a timing.
+    """
+    from common.mission.summary import TIMING_FIELDS
+
+    if column == "duration_s":
+        return True
+    if column == "planning_ms.count":
+        return False
+    return any(column == f or column.startswith(f"{f}.") for f in TIMING_FIELDS)
+
+
+def compare_results(a_csv: str, b_csv: str) -> list[str]:
+    """Differences between two results.csv texts, timing columns aside; [] when they agree.
+
+    Rows are matched by run_id (the order may differ); each difference is one sentence.
+    """
+    def rows(text: str) -> dict[str, dict[str, str]]:
+        return {r["run_id"]: r for r in csv.DictReader(io.StringIO(text))}
+
+    a, b = rows(a_csv), rows(b_csv)
+    out = [f"run {rid} only in the first" for rid in a if rid not in b]
+    out += [f"run {rid} only in the second" for rid in b if rid not in a]
+    for rid in (r for r in a if r in b):
+        columns = dict.fromkeys([*a[rid], *b[rid]])
+        for col in columns:
+            if is_timing_column(col):
+                continue
+            x, y = a[rid].get(col, ""), b[rid].get(col, "")
+            if x != y:
+                out.append(f"run {rid} {col}: {x!r} != {y!r}")
+    return out
+
+
 # -- statistics -----------------------------------------------------------------------------------
 def statistic(values: np.ndarray, stat: str) -> float | None:
     """median / mean / q1 / q3 / min / max / rate of ``values`` (None when empty)."""
@@ -162,9 +200,15 @@ def statistic(values: np.ndarray, stat: str) -> float | None:
 
 def metric_values(rows: Iterable[Mapping[str, Any]], metric: str) -> np.ndarray:
     """The metric over finished runs, skipping missing values (e.g. no person ever seen)."""
+    return _values_and_collided(rows, metric)[0]
+
+
+def _values_and_collided(rows: Iterable[Mapping[str, Any]], metric: str) -> tuple[np.ndarray, np.ndarray]:
+    """`metric_values` and, aligned with them, whether each of those runs ended in a collision."""
     column = METRICS[metric].column
-    vals = [float(r[column]) for r in rows if r.get("status") == "ok" and r.get(column) is not None]
-    return np.asarray(vals, dtype=np.float64)
+    kept = [r for r in rows if r.get("status") == "ok" and r.get(column) is not None]
+    return (np.asarray([float(r[column]) for r in kept], dtype=np.float64),
+            np.asarray([bool(r.get("collided")) for r in kept], dtype=bool))
 
 
 @dataclass(frozen=True)
@@ -175,6 +219,8 @@ class GroupValues:
     n_ok: int  # finished runs
     n_failed: int  # runs that raised
     values: dict[str, np.ndarray] = field(default_factory=dict)  # metric -> values (unscaled)
+    collided: dict[str, np.ndarray] = field(default_factory=dict)  # metric -> bool per value: run collided
+    params: Mapping[str, Any] = field(default_factory=dict)  # the group's grid values (keys -> value)
 
 
 def colour_key(exp: Experiment, keys: Sequence[str]) -> str | None:
@@ -213,8 +259,11 @@ def collect_groups(
         label, colour = names[i]
         members = buckets[names[i]]
         ok = sum(r.get("status") == "ok" for r in members)
-        values = {m: metric_values(members, m) for m in METRICS}
-        out.append(GroupValues(keys, label, colour, ok, len(members) - ok, values))
+        pairs = {m: _values_and_collided(members, m) for m in METRICS}
+        params = {k: members[0][f"{PARAM_PREFIX}{k}"] for k in keys}
+        values = {m: v for m, (v, _) in pairs.items()}
+        collided = {m: c for m, (_, c) in pairs.items()}
+        out.append(GroupValues(keys, label, colour, ok, len(members) - ok, values, collided, params))
     return out
 
 
