@@ -213,6 +213,18 @@ def _add_mission_fields(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--projection", type=float, default=0.0, metavar="S",
                    help="obstacle motion projection horizon, seconds; 0 = off (Sec. 8.3.1)")
+    p.add_argument(
+        "--safety-layer", choices=("on", "off"), default="off",
+        help="the people-aware safety layer after the follower: evade a person about to walk into "
+        "the robot instead of stopping in its way (common/follower/people_safety.py)",
+    )
+    p.add_argument(
+        "--crowd", choices=("paper", "reactive"), default="paper",
+        help="the people: paper (random manoeuvres that ignore the robot, Sec. 8.1.2) or reactive "
+        "(social forces: they avoid each other, and the robot once they see it)",
+    )
+    p.add_argument("--attentiveness", type=_fraction, default=1.0, metavar="F",
+                   help="reactive crowd: share of the people who avoid the robot once they see it")
     p.add_argument("--visibility", type=_positive_float, default=None, metavar="M",
                    help="monitoring range r_v, metres (default: the scenario's)")
     p.add_argument(
@@ -246,6 +258,9 @@ def mission_config_from_args(args: argparse.Namespace):
         safety_factor=args.safety_factor,
         memory_mode=args.memory_mode,
         projection_s=args.projection,
+        safety_layer=args.safety_layer == "on",
+        crowd=args.crowd,
+        attentiveness=args.attentiveness,
         visibility_range_m=args.visibility,
         start=start,
         fmm_corridor=args.fmm_corridor,
@@ -260,6 +275,7 @@ _OPTION_OF = {
     "obstacle_speed": "obstacle_speed", "seed": "seed", "max_time_s": "max_time", "o_th": "o_th",
     "safety_factor": "safety_factor", "memory_mode": "memory_mode", "projection_s": "projection",
     "visibility_range_m": "visibility", "start": "start", "fmm_corridor": "fmm_corridor",
+    "safety_layer": "safety_layer", "crowd": "crowd", "attentiveness": "attentiveness",
 }
 
 
@@ -300,6 +316,8 @@ def config_defaults(path: Path) -> tuple[dict, dict]:
         data["obstacles"] = int(presets[data["obstacles"]])
     if isinstance(data.get("start"), list):
         data["start"] = ",".join(str(v) for v in data["start"])
+    if isinstance(data.get("safety_layer"), bool):  # TOML true / false -> the option's on / off
+        data["safety_layer"] = "on" if data["safety_layer"] else "off"
     defaults = {_OPTION_OF[k]: v for k, v in data.items() if k in _OPTION_OF}
     extra = {k: v for k, v in data.items() if k not in _OPTION_OF}
     return defaults, extra

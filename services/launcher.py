@@ -95,6 +95,12 @@ def mission_argv(args: argparse.Namespace) -> list[str]:
         args.memory_mode,
         "--projection",
         str(args.projection),
+        "--safety-layer",
+        args.safety_layer,
+        "--crowd",
+        args.crowd,
+        "--attentiveness",
+        str(args.attentiveness),
     ]
     if args.obstacles is not None:
         out += ["--obstacles", str(args.obstacles)]

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from common.errors import ConfigError
+from common.follower.wall_distance import wall_distance_m
 from common.geometry import Pose2D, wrap_angle_rad
 from common.robot import RobotConfig
 
@@ -130,27 +131,9 @@ class DwaFollower:
         return pts, th[:, -1]
 
     def wall_distance_m(self, points_xy: np.ndarray) -> np.ndarray:
-        """D_so (N,) at world points, bilinear between cell centres; outside the map = -1 (a wall).
-
-        The cell-centre value alone is off by up to half a cell diagonal (3.5 cm at 0.05 m) for a
-        point elsewhere in the cell: enough to cut a corner into a wall, or, with that much margin,
-        to find no admissible arc in a door the FMM path goes through.
-        """
-        g = self._grid.grid_from_world(points_xy) - 0.5  # (col, row) relative to cell centres
-        c0 = np.floor(g[:, 0]).astype(np.int64)
-        r0 = np.floor(g[:, 1]).astype(np.int64)
-        fc = g[:, 0] - c0
-        fr = g[:, 1] - r0
-        h, w = self._grid.shape
-        out = np.zeros(g.shape[0])
-        for dr, dc, wt in ((0, 0, (1 - fr) * (1 - fc)), (0, 1, (1 - fr) * fc),
-                           (1, 0, fr * (1 - fc)), (1, 1, fr * fc)):
-            r, c = r0 + dr, c0 + dc
-            inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-            val = np.full(g.shape[0], -1.0)
-            val[inside] = self._d_so[r[inside], c[inside]]
-            out += wt * val
-        return out
+        """D_so (N,) at world points, bilinear between cell centres; outside the map = -1 (a wall)
+        (`common.follower.wall_distance`)."""
+        return wall_distance_m(self._grid, self._d_so, points_xy)
 
     def clearances(self, points_xy: np.ndarray, tree: cKDTree | None) -> tuple[np.ndarray, np.ndarray]:
         """Signed clearances (...,) of points to walls and to obstacle points; < 0 = too close.

@@ -16,6 +16,7 @@ from common.robot import RobotConfig
 
 OBSTACLE_SPEEDS = ("slow", "fast")
 MEMORY_MODES = ("keep_all", "forget_empty_areas", "forget_all", "forget_in_sight")
+CROWDS = ("paper", "reactive")  # the people's behaviour: the paper's (Sec. 8.1.2) or social forces
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,9 @@ class MissionConfig:
     fmm_corridor: bool = False  # fresh fronts on big windows run in a coarse corridor first (fmm_path)
     blocked_wait_s: float = 20.0  # how long to wait when every unseen cell is cut off, seconds
     stuck_window_s: float = 60.0  # no progress (motion or new cells) for this long = stuck, seconds
+    safety_layer: bool = False  # people-aware safety layer after the follower (follower/people_safety.py)
+    crowd: str = "paper"  # the people: "paper" (random manoeuvres, Sec. 8.1.2) or "reactive" (social forces)
+    attentiveness: float = 1.0  # reactive crowd: share of people who avoid the robot once they see it
     robot: RobotConfig = field(default_factory=RobotConfig)  # robot footprint and limits
 
     def __post_init__(self) -> None:
@@ -77,6 +81,12 @@ class MissionConfig:
             )
         if not (_finite(self.projection_s) and self.projection_s >= 0.0):
             raise ConfigError(f"projection must be >= 0 seconds, got {self.projection_s!r}")
+        if not isinstance(self.safety_layer, bool):
+            raise ConfigError(f"safety-layer must be true or false (on / off), got {self.safety_layer!r}")
+        if self.crowd not in CROWDS:
+            raise ConfigError(f"crowd must be one of {', '.join(CROWDS)}, got {self.crowd!r}")
+        if not (_finite(self.attentiveness) and 0.0 <= self.attentiveness <= 1.0):
+            raise ConfigError(f"attentiveness must be a fraction in [0, 1], got {self.attentiveness!r}")
         if self.visibility_range_m is not None and not _positive(self.visibility_range_m):
             raise ConfigError(f"visibility range must be a positive number, got {self.visibility_range_m!r}")
         if self.start is not None and not (

@@ -1,4 +1,8 @@
-"""The follower stage (Sec. 7.2.3): pose + path + obstacle returns (ObstaclePoints) -> velocity command."""
+"""The follower stage (Sec. 7.2.3): pose + path + obstacle returns (ObstaclePoints) -> velocity command.
+
+With ``safety_layer`` the follower's command goes through the people-aware safety layer
+(`common.follower.people_safety`), which also needs the tracked people (perception's Obstacles of
+the same step)."""
 
 from __future__ import annotations
 
@@ -6,41 +10,55 @@ import numpy as np
 
 from common import messages as m
 from common.follower.base import make_follower
+from common.follower.people_safety import SafetyLayer, TrackedPeople
 from common.mission.convert import pose_of
 from common.offline.plan import OfflinePlan
 from common.robot import RobotConfig
 
 
 class FollowerStage:
-    def __init__(self, plan: OfflinePlan, *, robot: RobotConfig, follower: str, dt_s: float) -> None:
+    def __init__(
+        self, plan: OfflinePlan, *, robot: RobotConfig, follower: str, dt_s: float, safety_layer: bool = False
+    ) -> None:
         self._follower = make_follower(follower, plan=plan, robot=robot)
         self._dt_s = dt_s
         self._path_xy = np.zeros((0, 2))
+        self._safety = SafetyLayer(plan.grid, plan.d_so_m, robot) if safety_layer else None  # stateless
+
+    @property
+    def safety(self) -> SafetyLayer | None:
+        """The people-aware safety layer, None when off."""
+        return self._safety
 
     def stop(self, pose_in: m.Pose) -> m.CmdVel:
         """Zero velocity (watchdog: the path or the pose is too old to follow)."""
         self._follower.reset()
         return m.CmdVel(stamp_s=pose_in.stamp_s, step=pose_in.step, v_mps=0.0, w_rps=0.0)
 
-    def update(self, pose_in: m.Pose, path_in: m.Path, points: m.ObstaclePoints) -> m.CmdVel:
+    def update(
+        self, pose_in: m.Pose, path_in: m.Path, points: m.ObstaclePoints, people: m.Obstacles | None = None
+    ) -> m.CmdVel:
+        """The command of the step; ``people`` (the tracks of the step) is read by the safety layer."""
         if self.path_changes(path_in):
             self._follower.reset()
             self._path_xy = path_in.points_xy
-        return self._command(pose_in, points)
+        return self._command(pose_in, points, people)
 
     def path_changes(self, path_in: m.Path) -> bool:
         """Whether ``path_in`` restarts the progress along the path: a new path (its content, not
         only the replanned flag: in real-time mode the message with the flag may have been superseded)."""
         return bool(path_in.replanned) or not np.array_equal(path_in.points_xy, self._path_xy)
 
-    def preview(self, pose_in: m.Pose, points: m.ObstaclePoints) -> tuple[m.CmdVel, tuple]:
+    def preview(
+        self, pose_in: m.Pose, points: m.ObstaclePoints, people: m.Obstacles | None = None
+    ) -> tuple[m.CmdVel, tuple]:
         """The command `update` gives if the step's path does not change it; and the state before.
 
         The follower's state moves on as in `update`; `undo` with the returned token goes back (the
         followers only rebind their attributes, so a shallow copy of them is the whole state).
         """
         token = (self._path_xy, dict(vars(self._follower)))
-        return self._command(pose_in, points), token
+        return self._command(pose_in, points, people), token
 
     def undo(self, token: tuple) -> None:
         """Back to the state before the `preview` that returned ``token``."""
@@ -48,12 +66,31 @@ class FollowerStage:
         vars(self._follower).clear()
         vars(self._follower).update(attrs)
 
-    def _command(self, pose_in: m.Pose, points: m.ObstaclePoints) -> m.CmdVel:
+    def _command(self, pose_in: m.Pose, points: m.ObstaclePoints, people: m.Obstacles | None) -> m.CmdVel:
+        pose, velocity = pose_of(pose_in), (pose_in.v_mps, pose_in.w_rps)
         v, w = self._follower.command(
-            pose=pose_of(pose_in),
-            velocity=(pose_in.v_mps, pose_in.w_rps),
+            pose=pose,
+            velocity=velocity,
             path_xy=self._path_xy,
             obstacle_points_xy=points.points_xy,
             dt_s=self._dt_s,
         )
+        if self._safety is not None:
+            v, w = self._safety.filter(
+                pose=pose, velocity=velocity, command=(v, w), people=tracked_people(people),
+                obstacle_points_xy=points.points_xy, dt_s=self._dt_s,
+            )
         return m.CmdVel(stamp_s=pose_in.stamp_s, step=pose_in.step, v_mps=float(v), w_rps=float(w))
+
+
+def tracked_people(people: m.Obstacles | None) -> TrackedPeople:
+    """The visible, alive tracks of an Obstacles message (none without one): a track out of view
+    stays at its last position, which the robot cannot predict from."""
+    if people is None:
+        return TrackedPeople.empty()
+    keep = np.asarray(people.visible, dtype=bool) & np.asarray(people.alive, dtype=bool)
+    return TrackedPeople(
+        positions_xy=np.asarray(people.positions_xy, dtype=np.float64).reshape(-1, 2)[keep],
+        velocities_xy=np.asarray(people.velocities_xy, dtype=np.float64).reshape(-1, 2)[keep],
+        radii_m=np.asarray(people.radii_m, dtype=np.float64).reshape(-1)[keep],
+    )

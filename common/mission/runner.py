@@ -3,7 +3,7 @@
 Per control step k (the same order as the distributed lockstep stack):
 simulator -> (scan_k carrying its pose, pose_k) -> perception (scan_k)
 -> (points_k, obstacles_k, areas_k, observed_k) -> planner (pose_k, obstacles_k, areas_k, observed_k)
--> (goal_k, path_k, status_k) -> follower (pose_k, path_k, points_k) -> cmd_k -> simulator step.
+-> (goal_k, path_k, status_k) -> follower (pose_k, path_k, points_k, obstacles_k) -> cmd_k -> simulator step.
 """
 
 from __future__ import annotations
@@ -73,7 +73,9 @@ def run_mission(
     side = SimulationSide(setup)
     perception = PerceptionStage(setup.plan, setup.target, setup.perception_config())
     planner = PlannerStage(setup.plan, setup.target, cfg, visibility_range_m=setup.visibility_range_m)
-    follower = FollowerStage(setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s)
+    follower = FollowerStage(
+        setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s, safety_layer=cfg.safety_layer
+    )
     planning_ms: list[float] = []
 
     while side.end_reason is None:
@@ -83,7 +85,7 @@ def run_mission(
         t1 = time.perf_counter()
         pl = planner.update(sensed.pose, per.obstacles, per.areas, per.observed)
         t2 = time.perf_counter()
-        cmd = follower.update(sensed.pose, pl.path, per.points)
+        cmd = follower.update(sensed.pose, pl.path, per.points, per.obstacles)
         if pl.path.replanned:
             planning_ms.append(pl.path.planning_ms)
         if observers:

@@ -1,6 +1,7 @@
 """The follower service: wraps `common.mission.follower_stage.FollowerStage` (Sec. 7.2.3).
 
-Reads pose, path and obstacle points of step k; publishes cmd_vel_k. In lockstep it previews
+Reads pose, path and obstacle points of step k (and, with the safety layer on, the tracked people:
+obstacles_k); publishes cmd_vel_k. In lockstep it previews
 the command as soon as pose and points are in (`FollowerStage.preview`, published on cmd_preview
 for the simulator) and sends it when the path of the step leaves it standing. With `--state-dir`
 (lockstep) it logs every step and snapshots its state (services/checkpoint.py) and resumes after a
@@ -56,7 +57,9 @@ def configure(p: argparse.ArgumentParser) -> None:
 class FollowerState:
     """What the service holds between steps (lockstep): the stage and its recent commands."""
 
-    RECORD: ClassVar[dict[str, type]] = {"pose": m.Pose, "path": m.Path, "points": m.ObstaclePoints}
+    RECORD: ClassVar[dict[str, type]] = {
+        "pose": m.Pose, "path": m.Path, "points": m.ObstaclePoints, "people": m.Obstacles,  # people: layer on
+    }
 
     def __init__(self, stage: FollowerStage) -> None:
         self.stage = stage
@@ -72,7 +75,7 @@ class FollowerState:
                 self.cache.pop(k - CACHE_STEPS, None)
                 return cmd
             self.stage.undo(preview[2])
-        cmd = self.stage.update(msgs["pose"], msgs["path"], msgs["points"])
+        cmd = self.stage.update(msgs["pose"], msgs["path"], msgs["points"], msgs.get("people"))
         self.cache[k] = cmd
         self.cache.pop(k - CACHE_STEPS, None)
         return cmd
@@ -85,20 +88,24 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     keys = node.keys
     net = fetch_setup(node, args.startup_timeout)
     setup, cfg = net.setup, net.setup.cfg
-    stage = FollowerStage(setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s)
+    stage = FollowerStage(
+        setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s, safety_layer=cfg.safety_layer
+    )
+    people = ("people",) if cfg.safety_layer else ()  # the tracks (obstacles), for the safety layer
     pub_cmd = node.publisher(keys.cmd_vel, msg_type=m.CmdVel)
     pub_preview = None if args.realtime else node.publisher(keys.cmd_preview, msg_type=m.CmdVel)
     if args.realtime:
         pose_rx, path_rx = node.latest(keys.pose, m.Pose), node.latest(keys.path, m.Path)
         obs_rx = node.latest(keys.obstacle_points, m.ObstaclePoints)
+        people_rx = node.latest(keys.obstacles, m.Obstacles) if people else None
     else:
         joiner = StepJoiner(
             {
                 "pose": node.queue(keys.pose, m.Pose, maxlen=256),
                 "path": node.queue(keys.path, m.Path, maxlen=256),
                 "points": node.queue(keys.obstacle_points, m.ObstaclePoints, maxlen=256),
-            },
-            early=("pose", "points"),  # before the path: the preview of the command
+            } | {name: node.queue(keys.obstacles, m.Obstacles, maxlen=256) for name in people},
+            early=("pose", "points", *people),  # before the path: the preview of the command
             max_step=last_step(setup),
             on_reject=node.reject,
         )
@@ -112,7 +119,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     if args.realtime:
         rec = open_service_recording(args, net.mission_id, NAME, mission=cfg)
         watch = node.watch_liveliness()  # a planner that dies (even SIGKILL) drops its token at once
-        _run_realtime(args, cfg.dt_s, stage, pub_cmd, (pose_rx, path_rx, obs_rx), watch, end, stop, rec)
+        inputs = (pose_rx, path_rx, obs_rx, people_rx)
+        _run_realtime(args, cfg.dt_s, stage, pub_cmd, inputs, watch, end, stop, rec)
         return 0
     rec = open_service_recording(
         args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None,
@@ -127,7 +135,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         if joined.early:  # pose and obstacle points of step k, its path still on the way
             if preview is not None:
                 state.stage.undo(preview[2])
-            cmd, token = state.stage.preview(msgs["pose"], msgs["points"])
+            cmd, token = state.stage.preview(msgs["pose"], msgs["points"], msgs.get("people"))
             preview = (k, cmd, token)
             pub_preview.put(cmd)
             continue
@@ -164,7 +172,7 @@ def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> 
 
     Watchdog: zero velocity when the pose or the path is stale or the planner is not alive.
     """
-    pose_rx, path_rx, obs_rx = inputs
+    pose_rx, path_rx, obs_rx, people_rx = inputs
     empty = m.ObstaclePoints(stamp_s=0.0, step=0, points_xy=np.zeros((0, 2)))
     pacer = Pacer(dt_s, stop)  # after a stall: the next command from the newest data, no burst
     while not stop.is_set() and end.peek() is None:
@@ -174,7 +182,8 @@ def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> 
             if path is None or stale or "planner" not in watch.alive():
                 cmd = stage.stop(pose)  # watchdog: never drive on stale data
             else:
-                cmd = stage.update(pose, path, obs_rx.peek() or empty)
+                people = people_rx.peek() if people_rx is not None else None
+                cmd = stage.update(pose, path, obs_rx.peek() or empty, people)
             pub_cmd.put(cmd)
             if rec is not None:
                 _log_cmd(rec, cmd)
