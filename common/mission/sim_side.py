@@ -65,6 +65,8 @@ class SimulationSide:
             n_people=setup.n_people,
             speed=cfg.obstacle_speed,
             seed=cfg.seed,
+            crowd=cfg.crowd,
+            attentiveness=cfg.attentiveness,
         )
         self.metrics = TruthMetrics()
         self.end_reason: str | None = None

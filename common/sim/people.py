@@ -196,8 +196,8 @@ class Crowd:
             out[sel] = d_next > d_now + 1e-9
         return out
 
-    def step(self, rng: np.random.Generator) -> None:
-        """Advance every person by one ``cfg.dt_s``."""
+    def step(self, rng: np.random.Generator, *, robot_xy: np.ndarray | None = None) -> None:
+        """Advance every person by one ``cfg.dt_s`` (they ignore the robot: ``robot_xy`` is unused)."""
         n = self.count
         if n == 0:
             return

@@ -6,7 +6,10 @@ step of ``cfg.dt_s`` (default 0.1 s):
 1. the robot's command is clipped and rate-limited and its pose integrated along
    the arc (``kinematics.py``);
 2. every person moves one step of its current manoeuvre, redrawn when the next
-   pose would hit a static obstacle or leave its region (``people.py``, Sec. 8.1.2).
+   pose would hit a static obstacle or leave its region (``people.py``, Sec. 8.1.2);
+   with ``crowd="reactive"`` the manoeuvres set the desired velocities of a social force
+   model in which people avoid each other and, once they see it, the robot at its pose
+   before the step (``reactive_crowd.py``, ``social_force.py``).
 
 Nothing physical stops the robot: a collision is *reported* by ``collision()``
 ("wall" before "person") and ``person_clearance_m()`` measures the social distance
@@ -36,6 +39,9 @@ from common.sim.config import SimConfig
 from common.sim.kinematics import integrate_arc, limit_command
 from common.sim.laser import LaserModel
 from common.sim.people import Crowd, person_speeds
+from common.sim.reactive_crowd import ReactiveCrowd
+
+CROWDS = ("paper", "reactive")
 
 
 class Simulator:
@@ -52,6 +58,8 @@ class Simulator:
         speed: str = "slow",
         seed: int,
         cfg: SimConfig = SimConfig(),  # noqa: B008 - frozen, immutable default
+        crowd: str = "paper",
+        attentiveness: float = 1.0,
     ) -> None:
         v_p, w_p = person_speeds(robot, speed)
         if not all(math.isfinite(v) for v in (start.x_m, start.y_m, start.yaw_rad)):
@@ -70,16 +78,15 @@ class Simulator:
         self._yaw = float(wrap_angle_rad(start.yaw_rad))
         self._v, self._w = 0.0, 0.0
         self._step = 0
-        self._crowd = Crowd(
-            self._field,
-            regions=people_regions,
-            n_people=n_people,
-            v_mps=v_p,
-            w_rps=w_p,
-            start_xy=start.xy,
-            cfg=cfg,
-            rng=self._rng,
-        )
+        if crowd not in CROWDS:
+            raise ScenarioError(f"crowd must be one of {', '.join(CROWDS)}, got {crowd!r}")
+        people = dict(regions=people_regions, n_people=n_people, v_mps=v_p, w_rps=w_p, start_xy=start.xy,
+                      cfg=cfg, rng=self._rng)
+        if crowd == "reactive":  # social forces; the attentive avoid the robot once they see it
+            self._crowd: Crowd = ReactiveCrowd(self._field, **people, attentiveness=attentiveness,
+                                               robot_radius_m=robot.radius_m)
+        else:
+            self._crowd = Crowd(self._field, **people)
         self._crowd_next: Crowd | None = None  # the people's next step, drawn ahead (prepare_step)
 
     # -- snapshots (services/checkpoint.py) ----------------------------------
@@ -135,6 +142,7 @@ class Simulator:
     def step(self, v_cmd_mps: float, w_cmd_rps: float) -> None:
         """Advance the world by ``cfg.dt_s`` with the robot commanded (v, w)."""
         dt = self.cfg.dt_s
+        robot_xy = np.array([self._x, self._y])  # where the people see the robot during the step
         v, w = limit_command(
             v_cmd_mps, w_cmd_rps, v_now_mps=self._v, w_now_rps=self._w, robot=self.robot, dt_s=dt
         )
@@ -142,7 +150,7 @@ class Simulator:
         self._x, self._y, self._yaw = float(x), float(y), float(yaw)
         self._v, self._w = v, w
         if self._crowd_next is None:
-            self._crowd.step(self._rng)
+            self._crowd.step(self._rng, robot_xy=robot_xy)
         else:
             self._crowd, self._crowd_next = self._crowd_next, None
         self._step += 1
@@ -182,7 +190,7 @@ class Simulator:
         for name, value in vars(self._crowd).items():
             if isinstance(value, np.ndarray):
                 setattr(nxt, name, value.copy())
-        nxt.step(self._rng)
+        nxt.step(self._rng, robot_xy=np.array([self._x, self._y]))
         self._crowd_next = nxt
 
     # -- sensing and metrics -------------------------------------------------
