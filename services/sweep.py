@@ -312,6 +312,7 @@ def _install_sigterm():
 
 def write_outputs(exp: Experiment, runs: Sequence[RunSpec], out: Path) -> dict[tuple[str, ...], str]:
     """results.csv, plots/*.png and report.md from runs.jsonl; returns grouping -> plot path (relative)."""
+    from common.experiments.grid import SOCIAL_METRICS
     from common.experiments.results import collect_groups
     from services.output_files import write_atomic
     from services.viz.sweep_plots import sweep_figure
@@ -328,6 +329,8 @@ def write_outputs(exp: Experiment, runs: Sequence[RunSpec], out: Path) -> dict[t
         title = f"{exp.name}{fig} by {' / '.join(keys) or 'all'}"
         sweep_figure(groups, out / rel, title=title)
         plots[keys] = rel
+        social = f"plots/social_by_{'_'.join(keys) or 'all'}.png"  # beside it: the social metrics
+        sweep_figure(groups, out / social, title=f"{title}: social metrics", metrics=SOCIAL_METRICS)
     write_atomic(out / "report.md", render_report(exp, runs, records, plots=plots))  # last
     return plots
 

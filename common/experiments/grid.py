@@ -93,8 +93,13 @@ METRICS: Mapping[str, Metric] = MappingProxyType({
     "planning_ms.p95": Metric("planning_ms.p95", "Computation time p95 (ms)"),
     "mean_obstacle_distance_m": Metric("mean_obstacle_distance_m", "Mean distance to obstacles (m)"),
     "planning_ms.p50": Metric("planning_ms.p50", "Computation time p50 (ms)"),
+    # social metrics (issue 19, common/mission/social_metrics.py)
+    "time_personal_space_s": Metric("time_personal_space_s", "Time in personal space (s)"),
+    "time_intimate_space_s": Metric("time_intimate_space_s", "Time in intimate space (s)"),
+    "min_ttc_s": Metric("min_ttc_s", "Minimum time to collision (s)"),
 })
 PLOT_METRICS = tuple(list(METRICS)[:6])
+SOCIAL_METRICS = ("collided", "time_personal_space_s", "time_intimate_space_s", "min_ttc_s")
 STATS = ("median", "mean", "q1", "q3", "min", "max", "rate")
 OPS = (">=", "<=", ">", "<", "==")
 

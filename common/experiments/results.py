@@ -25,6 +25,7 @@ import numpy as np
 from common.experiments.grid import (
     METRICS,
     PLOT_METRICS,
+    SOCIAL_METRICS,
     Experiment,
     FindingCheck,
     RunSpec,
@@ -327,8 +328,12 @@ def render_report(
         lines += [f"## By {' / '.join(keys) or 'all runs'}", ""]
         if keys in plots:
             lines += [f"![{' / '.join(keys)}]({plots[keys]})", ""]
-        lines += _group_table(collect_groups(exp, runs, records, keys))
+        groups = collect_groups(exp, runs, records, keys)
+        lines += _group_table(groups)
+        lines += ["", "Social metrics (HuNavSim's personal / intimate space, time to collision):", ""]
+        lines += _group_table(groups, SOCIAL_METRICS)
         lines.append("")
+    lines += _collision_table(runs, records)
     fails = [(rid, rec) for rid, rec in mine.items() if rec.get("status") != "ok"]
     if fails:
         lines += ["## Failed runs", ""]
@@ -340,14 +345,34 @@ def render_report(
     return "\n".join(lines)
 
 
-def _group_table(groups: Sequence[GroupValues]) -> list[str]:
+def _collision_table(runs: Sequence[RunSpec], records: Mapping[str, dict]) -> list[str]:
+    """Every collision with a person: speeds at contact and who moved into whom."""
+    rows = []
+    for spec in runs:
+        rec = records.get(spec.run_id)
+        s = (rec or {}).get("summary") or {}
+        if rec is None or rec.get("status") != "ok" or s.get("collision_with") != "person":
+            continue
+        params = ", ".join(f"{k}={v}" for k, v in spec.params.items())
+        rows.append(f"| {_cell(params)} | {spec.seed} | {s.get('mission_time_s')} | "
+                    f"{s.get('collision_robot_speed_mps')} | {s.get('collision_person_speed_mps')} | "
+                    f"{s.get('collision_person_share')} | {s.get('collision_mover')} |")
+    if not rows:
+        return []
+    head = ["## Collisions with people", "",
+            "| run | seed | time (s) | robot speed (m/s) | person speed (m/s) | person's share of the "
+            "closing speed | who moved into whom |", "|---|---|---|---|---|---|---|"]
+    return head + rows + [""]
+
+
+def _group_table(groups: Sequence[GroupValues], metrics: Sequence[str] = PLOT_METRICS) -> list[str]:
     split = any(g.colour is not None for g in groups)
     head = ["group"] + (["strategy"] if split else []) + ["n", "failed"]
-    head += [METRICS[m].label + (" (share)" if METRICS[m].rate else " median [q1, q3]") for m in PLOT_METRICS]
+    head += [METRICS[m].label + (" (share)" if METRICS[m].rate else " median [q1, q3]") for m in metrics]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for g in groups:
         cells = [g.label] + ([g.colour or ""] if split else []) + [str(g.n_ok), str(g.n_failed)]
-        for m in PLOT_METRICS:
+        for m in metrics:
             vals = g.values[m] * METRICS[m].scale
             if vals.size == 0:
                 cells.append("–")

@@ -16,6 +16,7 @@ import numpy as np
 from common import messages as m
 from common.mission.convert import pose_msg, scan_msg
 from common.mission.setup import MissionSetup
+from common.mission.social_metrics import collision_report, edge_distances_m, space_of, time_to_collision_s
 from common.sim.world import Simulator
 
 END_REASONS = ("complete", "collision", "timeout", "stuck", "stopped")
@@ -33,6 +34,10 @@ class TruthMetrics:
     path_length_m: float = 0.0
     clearances_m: list[float] = field(default_factory=list)  # robot footprint to nearest person, per step
     trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)  # (t, x, y, yaw)
+    personal_s: float = 0.0  # time with the nearest person in HuNavSim's personal space, s
+    intimate_s: float = 0.0  # time with the nearest person in HuNavSim's intimate space, s
+    min_ttc_s: float = math.inf  # smallest time to collision (social_metrics), s
+    collision: dict | None = None  # speeds and who moved at a collision with a person
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,6 +121,7 @@ class SimulationSide:
             self.end_reason = status.state
             return self.end_reason
         before = self.sim.robot_pose
+        people_before = self.sim.crowd.pose[:, :2].copy()
         use = preview is not None and preview.matches(cmd, self.sim.step_index)
         if use:
             self.sim.adopt(preview.world)
@@ -125,6 +131,7 @@ class SimulationSide:
         self.metrics.path_length_m += math.hypot(after.x_m - before.x_m, after.y_m - before.y_m)
         self._record(preview.clearance_m if use else None)
         hit = preview.collision if use else self.sim.collision()
+        self._social(before, people_before, hit)
         if use:
             self._sensed_ahead = preview.sensed
         if hit is not None:
@@ -140,6 +147,29 @@ class SimulationSide:
         clearance = self.sim.person_clearance_m() if clearance_m is None else clearance_m
         if math.isfinite(clearance):
             self.metrics.clearances_m.append(clearance)
+
+    def _social(self, before, people_before: np.ndarray, hit: str | None) -> None:
+        """The social metrics of the step just made (`common.mission.social_metrics`)."""
+        people_xy = self.sim.crowd.pose[:, :2]
+        if people_xy.shape[0] == 0:
+            return
+        dt = self.sim.cfg.dt_s
+        p, radius = self.sim.robot_pose, self.sim.robot.radius_m
+        robot_xy = np.array([p.x_m, p.y_m])
+        robot_v = (robot_xy - np.array([before.x_m, before.y_m])) / dt
+        people_v = (people_xy - people_before) / dt
+        d = edge_distances_m(robot_xy, radius, people_xy)
+        met = self.metrics
+        space = space_of(float(d.min()))
+        if space == "personal":
+            met.personal_s += dt
+        elif space == "intimate":
+            met.intimate_s += dt
+        ttc = float(time_to_collision_s(robot_xy, robot_v, radius, people_xy, people_v).min())
+        met.min_ttc_s = min(met.min_ttc_s, ttc)
+        if hit == "person":
+            j = int(np.argmin(d))
+            met.collision = collision_report(robot_xy, robot_v, people_xy[j], people_v[j])
 
     def trajectory_array(self) -> np.ndarray:
         return np.asarray(self.metrics.trajectory, dtype=np.float64).reshape(-1, 4)

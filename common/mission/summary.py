@@ -14,6 +14,9 @@ import numpy as np
 from common import messages as m
 from common.mission.sim_side import SimulationSide
 
+COLLISION_FIELDS = ("collision_robot_speed_mps", "collision_person_speed_mps", "collision_person_share",
+                    "collision_mover")  # None unless the mission ended on a person
+
 # Fields that measure this machine, not the mission: excluded when comparing two runs.
 TIMING_FIELDS = ("wall_time_s", "planning_ms", "offline_s", "realtime_factor")
 
@@ -35,7 +38,8 @@ def build_summary(
 ) -> dict:
     setup, cfg = side.setup, side.setup.cfg
     status = side.last_status
-    clear = np.asarray(side.metrics.clearances_m, dtype=np.float64)
+    met = side.metrics
+    clear = np.asarray(met.clearances_m, dtype=np.float64)
     mission_time_s = side.sim.time_s
     summary = {
         "mission_id": mission_id,
@@ -49,6 +53,9 @@ def build_summary(
         "safety_factor": cfg.safety_factor,
         "memory_mode": cfg.memory_mode,
         "projection_s": cfg.projection_s,
+        "safety_layer": cfg.safety_layer,
+        "crowd": cfg.crowd,
+        "attentiveness": cfg.attentiveness,
         "visibility_range_m": setup.visibility_range_m,
         "end_reason": side.end_reason or "stopped",
         "monitored_ratio": round(float(status.monitored_ratio), 6) if status is not None else 0.0,
@@ -62,6 +69,14 @@ def build_summary(
         "mission_time_s": round(mission_time_s, 3),
         "min_obstacle_distance_m": _finite_or_none(clear.min() if clear.size else math.inf),
         "mean_obstacle_distance_m": _finite_or_none(clear.mean() if clear.size else math.inf),
+        # social metrics (common.mission.social_metrics): HuNavSim's spaces, time to collision, and
+        # at a collision with a person the speeds at contact and who moved into whom
+        "time_personal_space_s": round(met.personal_s, 3),
+        "time_intimate_space_s": round(met.intimate_s, 3),
+        "personal_space_share": round(met.personal_s / mission_time_s, 4) if mission_time_s > 0 else 0.0,
+        "intimate_space_share": round(met.intimate_s / mission_time_s, 4) if mission_time_s > 0 else 0.0,
+        "min_ttc_s": _finite_or_none(met.min_ttc_s),
+        **(met.collision or dict.fromkeys(COLLISION_FIELDS)),
         "planning_ms": percentiles_ms(planning_ms),
         "steps": side.sim.step_index,
         "target_cells": setup.target_count,

@@ -28,8 +28,10 @@ def _colour(name: str | None, i: int) -> str | tuple:
     return STRATEGY_COLOURS.get(name, _CYCLE[i % len(_CYCLE)])
 
 
-def sweep_figure(groups: Sequence[GroupValues], path: Path, *, title: str) -> Path:
-    """Write one PNG with a panel per metric (2 x 3) for ``groups`` (from `collect_groups`)."""
+def sweep_figure(
+    groups: Sequence[GroupValues], path: Path, *, title: str, metrics: Sequence[str] = PLOT_METRICS
+) -> Path:
+    """Write one PNG with a panel per metric (rows of 3) for ``groups`` (from `collect_groups`)."""
     labels = list(dict.fromkeys(g.label for g in groups))
     colours = list(dict.fromkeys(g.colour for g in groups))
     split = colours != [None]
@@ -39,8 +41,11 @@ def sweep_figure(groups: Sequence[GroupValues], path: Path, *, title: str) -> Pa
         colour_of = {}
     n_c = len(colours)
     width = 0.8 / n_c
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7.5), constrained_layout=True)
-    for ax, metric in zip(axes.ravel(), PLOT_METRICS, strict=True):
+    n_rows = -(-len(metrics) // 3)
+    fig, axes = plt.subplots(n_rows, 3, figsize=(13, 3.75 * n_rows), constrained_layout=True, squeeze=False)
+    for ax in axes.ravel()[len(metrics):]:
+        ax.set_visible(False)
+    for ax, metric in zip(axes.ravel(), metrics, strict=False):
         m = METRICS[metric]
         for g in groups:
             x = labels.index(g.label) + (colours.index(g.colour) - (n_c - 1) / 2) * width
