@@ -69,3 +69,26 @@ def test_each_service_recording_loads_into_one_recording(runs):
         assert not missing, f"{service}.rrd lacks {missing}"
         recording_ids |= {entry.recording_id for entry in reader.recordings()}
     assert len(recording_ids) == 1  # one recording id: the viewer merges the files on load
+
+
+# the robot starts in a people region: within 30 s a person walks at it and the safety layer steers
+LAYER_ARGS = ["--map", "small", "--seed", "0", "--max-time", "30", "--start", "23.5,5.4,0",
+              "--crowd", "reactive", "--safety-layer", "on"]
+
+
+def test_distributed_and_in_process_runs_agree_with_the_safety_layer_and_the_reactive_crowd(tmp_path):
+    """The follower joins the tracked people (obstacles) of each step: the lockstep stays exact."""
+    up = _mada("up", *LAYER_ARGS, "--out", str(tmp_path / "up"), "--no-rrd")
+    assert up.returncode == 0, up.stderr
+    mission = _mada("mission", *LAYER_ARGS, "--out", str(tmp_path / "mission"), "--no-rrd")
+    assert mission.returncode == 0, mission.stderr
+    off = _mada("mission", *LAYER_ARGS[:-1], "off", "--out", str(tmp_path / "off"), "--no-rrd")
+    assert off.returncode == 0, off.stderr
+    a = json.loads((tmp_path / "up" / "summary.json").read_text())
+    b = json.loads((tmp_path / "mission" / "summary.json").read_text())
+    assert comparable(a) == comparable(b)
+    assert a["safety_layer"] is True and a["crowd"] == "reactive"
+    ta, tb, t_off = (np.loadtxt(tmp_path / d / "trajectory.csv", delimiter=",", skiprows=1)
+                     for d in ("up", "mission", "off"))
+    assert np.array_equal(ta, tb)
+    assert ta.shape != t_off.shape or not np.array_equal(ta, t_off)  # the layer did steer
