@@ -391,6 +391,7 @@ def write_outputs(exp: Experiment, runs: Sequence[RunSpec], out: Path) -> dict[t
 def write_plots(exp: Experiment, runs: Sequence[RunSpec], records: dict[str, dict],
                 out: Path) -> dict[tuple[str, ...], str]:
     """plots/by_<keys>.png for each grouping of ``exp``; returns grouping -> path relative to ``out``."""
+    from common.experiments.grid import SOCIAL_METRICS
     from common.experiments.results import collect_groups
     from services.viz.sweep_plots import key_name, sweep_figure
 
@@ -405,6 +406,9 @@ def write_plots(exp: Experiment, runs: Sequence[RunSpec], records: dict[str, dic
         by = f"grouped by {' and '.join(key_name(k).lower() for k in keys)}" if keys else "all together"
         sweep_figure(groups, out / rel, title=f"{head}: missions {by}", strategy=one_strategy)
         plots[keys] = rel
+        social = f"plots/social_by_{'_'.join(keys) or 'all'}.png"  # beside it: the social metrics
+        sweep_figure(groups, out / social, title=f"{head}: social metrics, missions {by}",
+                     strategy=one_strategy, metrics=SOCIAL_METRICS)
     return plots
 
 

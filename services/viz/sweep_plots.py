@@ -47,12 +47,14 @@ KEY_NAMES = {
     "o_th": "Occupancy threshold O_th", "safety_factor": "Safety distance factor",
     "memory_mode": "Memory of dynamic areas", "projection_s": "Projection of people's motion",
     "follower": "Path follower", "visibility_range_m": "Visibility range", "max_time_s": "Time limit",
+    "safety_layer": "People-aware safety layer", "crowd": "People's behaviour",
+    "attentiveness": "Attentive people",
 }
 VALUE_NAMES = {
     "non_dense": "non-dense", "dense": "dense", "slow": "slow", "fast": "fast",
     "small": "small map", "large": "large map",
     "keep_all": "keep all", "forget_empty_areas": "forget empty areas", "forget_all": "forget all",
-    "forget_in_sight": "forget areas in sight", "paper": "paper", "dwa": "DWA",
+    "forget_in_sight": "forget areas in sight", "paper": "paper", "dwa": "DWA", "reactive": "reactive",
 }
 # the panels: (title, y-axis label with unit)
 PANELS = {
@@ -62,6 +64,9 @@ PANELS = {
     "path_length_m": ("Path length", "distance travelled (m)"),
     "mission_time_s": ("Mission time", "simulated time (s)"),
     "planning_ms.p95": ("Planning time per replan", "95th percentile (ms)"),
+    "time_personal_space_s": ("A person in the robot's personal space (0.45-1.2 m)", "time (s)"),
+    "time_intimate_space_s": ("A person in the robot's intimate space (< 0.45 m)", "time (s)"),
+    "min_ttc_s": ("Closest call: minimum time to collision", "time (s)"),
 }
 
 
@@ -88,6 +93,10 @@ def value_name(key: str, value: Any) -> str:
         return f"{value:g} s"
     if key.endswith("_m") and isinstance(value, (int, float)):
         return f"{value:g} m"
+    if key == "safety_layer" and isinstance(value, bool):
+        return "on" if value else "off"
+    if key == "attentiveness" and isinstance(value, (int, float)):
+        return f"{100 * value:g} %"
     if isinstance(value, float):
         return f"{value:g}"
     return VALUE_NAMES.get(str(value), str(value).replace("_", " "))
@@ -109,15 +118,20 @@ def _palette(names: Sequence[str]) -> dict[str, str]:
 
 
 def sweep_figure(
-    groups: Sequence[GroupValues], path: Path, *, title: str, strategy: str | None = None
+    groups: Sequence[GroupValues],
+    path: Path,
+    *,
+    title: str,
+    strategy: str | None = None,
+    metrics: Sequence[str] = PLOT_METRICS,
 ) -> Path:
-    """Write one PNG with a panel per metric (2 x 3) for ``groups`` (from `collect_groups`).
+    """Write one PNG with a panel per metric (rows of 3) for ``groups`` (from `collect_groups`).
 
     ``strategy``: the experiment's one strategy when it is not a grid key (its colour for every box).
     """
     from services.output_files import save_figure_atomic
 
-    fig = build_sweep_figure(groups, title=title, strategy=strategy)
+    fig = build_sweep_figure(groups, title=title, strategy=strategy, metrics=metrics)
     try:
         save_figure_atomic(fig, path, dpi=90)
     finally:
@@ -125,7 +139,13 @@ def sweep_figure(
     return path
 
 
-def build_sweep_figure(groups: Sequence[GroupValues], *, title: str, strategy: str | None = None):
+def build_sweep_figure(
+    groups: Sequence[GroupValues],
+    *,
+    title: str,
+    strategy: str | None = None,
+    metrics: Sequence[str] = PLOT_METRICS,
+):
     """The matplotlib figure of `sweep_figure` (the caller closes it)."""
     keys = groups[0].keys if groups else ()
     in_keys = "strategy" in keys
@@ -142,8 +162,11 @@ def build_sweep_figure(groups: Sequence[GroupValues], *, title: str, strategy: s
     n_c = len(colours)
     width = 0.8 / n_c
     any_collision = False
-    fig, axes = plt.subplots(2, 3, figsize=(13.5, 8), constrained_layout=True)
-    for ax, metric in zip(axes.ravel(), PLOT_METRICS, strict=True):
+    n_rows = -(-len(metrics) // 3)
+    fig, axes = plt.subplots(n_rows, 3, figsize=(13.5, 4 * n_rows), constrained_layout=True, squeeze=False)
+    for ax in axes.ravel()[len(metrics):]:
+        ax.set_visible(False)
+    for ax, metric in zip(axes.ravel(), metrics, strict=False):
         m = METRICS[metric]
         panel_title, ylabel = PANELS.get(metric, (m.label, ""))
         for g, strat in zip(groups, box_strategy, strict=True):
