@@ -20,6 +20,7 @@ import json
 import math
 import threading
 from dataclasses import dataclass, field, fields
+from types import MappingProxyType
 from typing import Annotated, Any, ClassVar, TypeVar, get_args, get_origin, get_type_hints
 
 import msgpack
@@ -92,7 +93,7 @@ def _fail(msg: str) -> MessageError:
     return MessageError(msg)
 
 
-_DTYPES = {name: np.dtype(name) for name in _ALLOWED_DTYPES}
+_DTYPES = MappingProxyType({name: np.dtype(name) for name in _ALLOWED_DTYPES})
 
 
 def _coerce_array(value: Any, spec: Arr, where: str) -> np.ndarray:
@@ -282,7 +283,7 @@ class _FieldSpec:
         return out
 
 
-_WIRE_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
+_WIRE_TYPES = MappingProxyType({"float": float, "int": int, "bool": bool, "str": str})
 
 
 def _array_to_wire(arr: np.ndarray) -> dict:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
@@ -74,16 +75,17 @@ MARKER = "visualization_msgs/msg/Marker"
 DENSE_RGBA = (0.9, 0.1, 0.1, 0.9)  # dense dynamic areas: red (as in the Rerun recordings)
 SPARSE_RGBA = (1.0, 0.6, 0.0, 0.9)  # the other dynamic areas: orange
 MAX_TRANSFORMS = 10_000  # transforms in one TFMessage
-DISTROS = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY}
+DISTROS = MappingProxyType({"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY})
 MAX_CDR_BYTES = 10**8  # a payload larger than this is refused before parsing
 MAX_SCAN_BEAMS = 100_000  # more beams than any planar lidar
 MAX_GRID_CELLS = 200_000_000
 _CENTRE = Pose2D(0.0, 0.0, 0.0)  # a laser at the robot centre
 
 
-_NUMPY = {"int8": np.int8, "uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
-          "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64, "float32": np.float32,
-          "float64": np.float64, "byte": np.uint8, "char": np.uint8, "octet": np.uint8}
+_NUMPY = MappingProxyType({
+    "int8": np.int8, "uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
+    "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64, "float32": np.float32,
+    "float64": np.float64, "byte": np.uint8, "char": np.uint8, "octet": np.uint8})
 
 
 class CdrError(UserInputError):

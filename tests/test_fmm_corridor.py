@@ -1,4 +1,4 @@
-"""The coarse corridor of fresh FMM fronts on big windows (`fmm_path.corridor_mask`, issue 4).
+"""The coarse corridor of fresh FMM fronts on big windows (`fmm.corridor.corridor_mask`, issue 4).
 
 Known answers on a two-route map, the refusals, and on random worlds the properties that make it
 safe: the corridor only removes routes (its cost is never below the whole window's), its path stays
@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from common.grid import GridMap
-from common.planning import fmm_path
-from common.planning.fmm_path import corridor_mask, plan_path
+from common.planning.fmm import FrontCache, corridor_mask, plan_path
+from common.planning.fmm import corridor as fmm_corridor
+from common.planning.fmm import plan as fmm_plan
 
 
 def _grid(h: int, w: int, res: float = 0.05) -> GridMap:
@@ -64,17 +65,14 @@ def test_a_wall_thinner_than_a_coarse_cell_falls_back_to_the_whole_window(monkey
     grid = _grid(*F.shape)
     goal_xy, start_xy = grid.points_from_cells(np.array([[300, 300], [100, 300]]))
     results = []
-    real = fmm_path._corridor_plan
+    real = fmm_corridor.corridor_plan
     def recording(*a, **k):
         results.append(real(*a, **k))
         return results[-1]
 
-    monkeypatch.setattr(fmm_path, "_corridor_plan", recording)
-    fmm_path._LAST_FRONT.clear()
+    monkeypatch.setattr(fmm_plan, "corridor_plan", recording)
     whole = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0)
-    fmm_path._LAST_FRONT.clear()
     fast = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0, corridor=True)
-    fmm_path._LAST_FRONT.clear()
     assert results and all(r is None for r in results)  # tried, and refused
     assert fast.cost_s == whole.cost_s
     assert np.array_equal(fast.points_xy, whole.points_xy)
@@ -97,14 +95,11 @@ def test_corridor_plan_on_random_worlds(seed, monkeypatch):
     F[start_rc[0] - 2:start_rc[0] + 3, start_rc[1] - 2:start_rc[1] + 3] = 3.0
     goal_xy, start_xy = grid.points_from_cells(np.array([goal_rc, start_rc]))
     used = []
-    real = fmm_path._corridor_plan
-    monkeypatch.setattr(fmm_path, "_corridor_plan", lambda *a, **k: used.append(1) or real(*a, **k))
+    real = fmm_corridor.corridor_plan
+    monkeypatch.setattr(fmm_plan, "corridor_plan", lambda *a, **k: used.append(1) or real(*a, **k))
 
-    fmm_path._LAST_FRONT.clear()
     whole = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0)
-    fmm_path._LAST_FRONT.clear()
     fast = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, window_margin_m=5.0, corridor=True)
-    fmm_path._LAST_FRONT.clear()
     assert used  # the corridor was tried
     assert fast.cost_s >= whole.cost_s - 1e-9  # it only removes routes
     assert fast.cost_s <= 1.02 * whole.cost_s
@@ -140,17 +135,14 @@ def _plans(speeds, monkeypatch):
     grid = _grid(560, 420)
     goal_xy, start_xy = grid.points_from_cells(np.array([[330, 105], [70, 105]]))
     used: list[bool] = []
-    real = fmm_path._corridor_plan
-    monkeypatch.setattr(fmm_path, "_corridor_plan", lambda *a, **k: _noted(used, real(*a, **k)))
+    real = fmm_corridor.corridor_plan
+    monkeypatch.setattr(fmm_plan, "corridor_plan", lambda *a, **k: _noted(used, real(*a, **k)))
     plans = []
-    fmm_path._LAST_FRONT.clear()
-    try:
-        for F in speeds:
-            n = len(used)
-            p = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, corridor=True)
-            plans.append((p, any(used[n:])))
-    finally:
-        fmm_path._LAST_FRONT.clear()
+    fronts = FrontCache()  # one planner's: later plans may reuse its corridor front
+    for F in speeds:
+        n = len(used)
+        p = plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy, corridor=True, fronts=fronts)
+        plans.append((p, any(used[n:])))
     return grid, plans
 
 

@@ -53,6 +53,15 @@ def test_register_a_follower():
         f = make_follower("stop_test", plan=tiny_plan(), robot=RobotConfig(), cfg=3)
         assert isinstance(f, Stop) and f.cfg == 3 and isinstance(f, Follower)
     finally:
-        FOLLOWERS.pop("stop_test")
+        FOLLOWERS.unregister("stop_test")
     with pytest.raises(ConfigError):
         register_follower("", Stop)
+
+
+def test_a_follower_name_registered_twice_is_refused():
+    """`register_follower` used to overwrite silently: a second "paper" would have replaced Alg. 4-5."""
+    before = FOLLOWERS["paper"]
+    with pytest.raises(ConfigError, match="registered twice"):
+        register_follower("paper", lambda plan, robot, cfg: None)
+    assert FOLLOWERS["paper"] is before
+    assert set(FOLLOWERS) == {"paper", "dwa"}  # importing `common.follower` registered both

@@ -154,7 +154,7 @@ def test_import_parser_sees_every_spelling(line):
 
 def test_planning_side_never_imports_the_simulator():
     reached = _closure(_planning_side_files())
-    assert "common.mission.planner_stage" in reached and "common.planning.fmm_path" in reached
+    assert "common.mission.planner_stage" in reached and "common.planning.fmm.plan" in reached
     leaks = {m: via for m, via in reached.items() if m == "common.sim" or m.startswith("common.sim.")}
     assert not leaks, f"the planning side reaches the simulator: {leaks}"
 

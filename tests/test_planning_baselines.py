@@ -16,7 +16,7 @@ from common.geometry import Pose2D
 from common.mission.convert import AreaView
 from common.offline.plan import build_offline_plan, monitor_target
 from common.planning.baselines import GreedyConfig, GreedyStrategy, MadpStrategy, PartitionArea
-from common.planning.fmm_path import plan_path
+from common.planning.fmm import plan_path
 from common.planning.strategies import STRATEGIES, MadaStrategy, StrategyConfig, WorldView, make_strategy
 from common.planning.velocity_map import static_speed
 from common.robot import RobotConfig
@@ -432,3 +432,12 @@ def test_every_strategy_returns_goals_on_cspace_cells(k, with_person):
             assert d.reason != "new", name
     greedy = make_strategy("greedy", TWO, robot=ROBOT, cfg=CFG)
     assert greedy.goal(v, greedy.velocity_map(v), force=False).goal_rc is not None  # nobody cuts it off
+
+
+def test_a_strategy_name_registered_twice_is_refused():
+    """Each strategy registers itself at its class (`common.registry`); a second "greedy" is refused."""
+    before = STRATEGIES["greedy"]
+    with pytest.raises(ConfigError, match="registered twice"):
+        STRATEGIES.register("greedy")(MadaStrategy)
+    assert STRATEGIES["greedy"] is before
+    assert set(STRATEGIES) == {"mada", "greedy", "madp", "m-sfmm", "mada-sfmm", "cbdb", "dd"}

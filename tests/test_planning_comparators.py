@@ -16,7 +16,7 @@ from common.mission.convert import AreaView
 from common.offline.plan import build_offline_plan, monitor_target
 from common.planning.cbdb import CbdbConfig, CbdbStrategy, blockages
 from common.planning.dijkstra import NEAR_WALL_SPEED, DdStrategy, dijkstra_distance_m
-from common.planning.fmm_path import plan_path
+from common.planning.fmm import plan_path
 from common.planning.high_level import GoalDecision
 from common.planning.social import (
     MadaSfmmStrategy,

@@ -12,7 +12,7 @@ from scipy import ndimage
 
 from common.errors import GoalUnreachable, PlanningError, StartOccupied
 from common.grid import GridMap
-from common.planning.fmm_path import descend_path, plan_path, travel_time
+from common.planning.fmm import descend_path, plan_path, travel_time
 from common.planning.velocity_map import velocity_map
 
 RES = 0.1

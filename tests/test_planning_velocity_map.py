@@ -13,7 +13,7 @@ from scipy import ndimage
 
 from common.errors import ConfigError
 from common.grid import GridMap
-from common.planning.velocity_map import VelocityMapConfig, static_speed, velocity_map
+from common.planning.velocity_map import StaticSpeeds, VelocityMapConfig, static_speed, velocity_map
 
 RES = 0.1
 
@@ -94,16 +94,18 @@ def test_overlap_slower_wins(room):
 
 
 def test_no_areas_equals_static_speed_and_cache_is_safe(room):
-    s1 = static_speed(room)
-    s2 = static_speed(room)
+    speeds = StaticSpeeds(room)  # a planner's own
+    s1 = speeds.static()
+    s2 = speeds.static()
     assert s1 is s2 and not s1.flags.writeable
+    assert np.array_equal(s1, static_speed(room))
     assert np.allclose(s1[room.cspace_free], room.d_so_m[room.cspace_free] + 1)
     assert np.all(s1[~room.cspace_free] == 0)
-    F = velocity_map(room, areas=(), obstacles_xy=[[0.75, 0.75]], obstacle_radii_m=[0.1])
+    F = velocity_map(room, areas=(), obstacles_xy=[[0.75, 0.75]], obstacle_radii_m=[0.1], speeds=speeds)
     assert F.flags.writeable and F[7, 7] == 0
     assert s1[7, 7] > 0  # the cache was not written into
     F[:] = 0
-    assert static_speed(room).max() > 0
+    assert speeds.static().max() > 0
 
 
 def test_area_cells_outside_grid_and_on_walls_are_ignored(room):

@@ -37,7 +37,6 @@ from common.mission.runner import run_mission
 from common.mission.setup import prepare_mission
 from common.mission.sim_side import SimulationSide
 from common.mission.summary import comparable
-from common.planning import fmm_path
 from services.checkpoint import StateConfig, StateStore, fingerprint, pack_messages, resume, static_objects
 from services.follower.service import FollowerState
 from services.launcher import stop_processes
@@ -119,7 +118,6 @@ def test_a_resumed_state_continues_exactly_like_the_uninterrupted_one(tmp_path, 
                         follower=follower)
     setup = prepare_mission(cfg)
     root = tmp_path / "state"
-    fmm_path._LAST_FRONT[:] = []  # a new process starts without the planner's cached FMM front
     states, stores = _fresh(setup), _stores(setup, root)
     assert all(st.load() is None for st in stores.values())
     snapshots, cuts = {20, 30}, {12: "log only", 20: "snapshot only", 33: "snapshot + log"}
@@ -141,7 +139,6 @@ def test_a_resumed_state_continues_exactly_like_the_uninterrupted_one(tmp_path, 
     # a new process builds its own set-up: the snapshots must not rely on the objects of this one
     setup2 = prepare_mission(cfg)
     for cut in cuts:
-        fmm_path._LAST_FRONT[:] = []
         stores2, states2, fresh2 = _stores(setup2, tmp_path / f"cut{cut}"), {}, _fresh(setup2)
         for name, st in stores2.items():
             states2[name], found = resume(st, fresh2[name], lambda _line: None)

@@ -7,7 +7,7 @@
   trajectory is float64 (t, x, y, yaw), so the pins hold for the versions in constraints.txt on this
   project's machine kind (x86-64 with AVX-512): another numpy build or CPU may round a
   transcendental function differently.
-- The shortcuts taken by `common.planning.fmm_path` and `common.planning.high_level` give exactly
+- The shortcuts taken by `common.planning.fmm` and `common.planning.high_level` give exactly
   what the long way gives, on random inputs. The one approximation, the coarse corridor of fresh
   fronts on big windows (`MissionConfig.fmm_corridor`, off by default), is checked for closeness
   against the large pin (its own tests: tests/test_fmm_corridor.py).
@@ -26,8 +26,13 @@ from common.errors import PlanningError
 from common.grid import GridMap
 from common.mission.config import MissionConfig
 from common.mission.runner import run_mission
-from common.planning import fmm_path
-from common.planning.fmm_path import _exhausted, _Front, _reuse_bound, _start_cut_off, plan_path, travel_time
+from common.planning.fmm import corridor as fmm_corridor
+from common.planning.fmm import plan as fmm_plan
+from common.planning.fmm import plan_path, travel_time
+from common.planning.fmm.front_cache import Front as _Front
+from common.planning.fmm.front_cache import reuse_bound as _reuse_bound
+from common.planning.fmm.window import exhausted as _exhausted
+from common.planning.fmm.window import start_cut_off as _start_cut_off
 
 # name -> (mission, pinned summary fields, SHA-256 of trajectory.tobytes()), from the original code
 PINNED = {
@@ -59,26 +64,22 @@ def test_pinned_mission_is_bit_identical(name):
     assert hashlib.sha256(result.trajectory.tobytes()).hexdigest() == digest
 
 
-def test_corridor_mission_keeps_the_pinned_summary_and_nearly_the_trajectory():
-    """The coarse corridor (`fmm_path.corridor_mask`, `--fmm-corridor`) is the one speed-up that may move
+def test_corridor_mission_keeps_the_pinned_summary_and_nearly_the_trajectory(monkeypatch):
+    """The coarse corridor (`fmm.corridor.corridor_mask`, `--fmm-corridor`) is the one speed-up that may move
     the robot: on the pinned `large` mission it keeps the summary and stays within 5 cm of the exact
     trajectory (the exact one is pinned above)."""
     kw, fields, _ = PINNED["large_seed1_40s"]
     exact = run_mission(MissionConfig(**kw))
-    fmm_path._LAST_FRONT.clear()
     used = []
-    real = fmm_path._corridor_plan
+    real = fmm_corridor.corridor_plan
 
     def counting(*a, **k):
         out = real(*a, **k)
         used.append(out is not None)
         return out
 
-    fmm_path._corridor_plan = counting
-    try:
-        approx = run_mission(MissionConfig(**{**kw, "fmm_corridor": True}))
-    finally:
-        fmm_path._corridor_plan = real
+    monkeypatch.setattr(fmm_plan, "corridor_plan", counting)
+    approx = run_mission(MissionConfig(**{**kw, "fmm_corridor": True}))
     assert any(used)  # the corridor did plan in this mission
     got = {k: approx.summary[k] for k in fields}
     assert got == {k: exact.summary[k] for k in fields} == fields
@@ -169,16 +170,14 @@ def test_start_cut_off_only_when_the_window_plan_fails():
         if F[start] <= 0:
             continue
         start_xy = grid.points_from_cells(np.array([start]))[0] + rng.uniform(-0.02, 0.02, 2)
-        cut = _start_cut_off(F, np.array(goal), start_xy, grid=grid, or_=0, oc=0)
+        cut = _start_cut_off(F, np.array(goal), start_xy, grid=grid, row0=0, col0=0)
         outcomes[cut] += 1
-        fmm_path._LAST_FRONT.clear()
         goal_xy = grid.points_from_cells(np.array([goal]))[0]
         if cut:
             with pytest.raises(PlanningError):
                 plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy)
         else:
             plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy)  # does not raise
-    fmm_path._LAST_FRONT.clear()
     assert outcomes[True] and outcomes[False]
 
 

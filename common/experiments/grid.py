@@ -98,9 +98,9 @@ PLOT_METRICS = tuple(list(METRICS)[:6])
 STATS = ("median", "mean", "q1", "q3", "min", "max", "rate")
 OPS = (">=", "<=", ">", "<", "==")
 
-_TOP_KEYS = {"name", "description", "figure", "base", "grid", "seeds", "vary", "findings"}
-_CHECK_KEYS = {"metric", "stat", "lhs", "op", "rhs", "tolerance", "factor"}
-_FIELDS = {f.name: f for f in dataclasses.fields(MissionConfig)}
+_TOP_KEYS = frozenset({"name", "description", "figure", "base", "grid", "seeds", "vary", "findings"})
+_CHECK_KEYS = frozenset({"metric", "stat", "lhs", "op", "rhs", "tolerance", "factor"})
+_FIELDS = MappingProxyType({f.name: f for f in dataclasses.fields(MissionConfig)})
 _SCALAR = (str, int, float, bool)
 
 Selector = Mapping[str, tuple]  # key -> accepted values

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from common.errors import ConfigError
+from common.follower.base import FOLLOWERS
 from common.geometry import Pose2D, wrap_angle_rad
 from common.robot import RobotConfig
 
@@ -86,6 +87,7 @@ class DwaConfig:
             raise ConfigError(f"dwa.step_s ({self.step_s}) must not exceed dwa.horizon_s ({self.horizon_s})")
 
 
+@FOLLOWERS.register("dwa")  # Dynamic Window Approach (Sec. 8.3.2, 8.4)
 class DwaFollower:
     """DWA on the FMM path. ``plan`` needs ``grid`` and ``d_so_m`` (an ``OfflinePlan``)."""
 

@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from common.errors import ConfigError
+from common.follower.base import FOLLOWERS
 from common.geometry import Pose2D, wrap_angle_rad
 from common.robot import RobotConfig
 
@@ -182,3 +183,11 @@ class PaperFollower:
         v_star = min(max(v, v_lo), v_hi)
         v_star = max(0.0, min(v_star, rb.v_max_mps))
         return v_star, w_star
+
+
+@FOLLOWERS.register("paper")
+def make_paper_follower(
+    plan: Any, robot: RobotConfig, cfg: PaperFollowerConfig | None = None
+) -> PaperFollower:
+    """Alg. 4-5 with ``cfg`` (None: the defaults)."""
+    return PaperFollower(plan, robot, cfg if cfg is not None else PaperFollowerConfig())

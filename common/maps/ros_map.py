@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -41,11 +42,13 @@ _MAX_CELLS = MAX_MAP_CELLS  # checked on the image header, before any pixel is d
 _KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _NUM_RE = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 _INT_RE = re.compile(r"[-+]?\d+")
-_SPECIAL_FLOATS = {".nan": math.nan, ".NaN": math.nan, ".NAN": math.nan, ".inf": math.inf,
-                   ".Inf": math.inf, ".INF": math.inf, "+.inf": math.inf, "+.Inf": math.inf,
-                   "+.INF": math.inf, "-.inf": -math.inf, "-.Inf": -math.inf, "-.INF": -math.inf}
-_BOOLS = {"true": True, "True": True, "TRUE": True, "false": False, "False": False, "FALSE": False}
-_PLAIN_FORBIDDEN_START = set("[]{}&*!|>'\"%@`,?:-#")
+_SPECIAL_FLOATS = MappingProxyType({
+    ".nan": math.nan, ".NaN": math.nan, ".NAN": math.nan, ".inf": math.inf, ".Inf": math.inf,
+    ".INF": math.inf, "+.inf": math.inf, "+.Inf": math.inf, "+.INF": math.inf, "-.inf": -math.inf,
+    "-.Inf": -math.inf, "-.INF": -math.inf})
+_BOOLS = MappingProxyType({"true": True, "True": True, "TRUE": True, "false": False, "False": False,
+                          "FALSE": False})
+_PLAIN_FORBIDDEN_START = frozenset("[]{}&*!|>'\"%@`,?:-#")
 
 
 def _strip_comment(line: str) -> str:

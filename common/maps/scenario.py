@@ -65,8 +65,8 @@ MIN_START_CLEARANCE_M = RobotConfig().radius_m  # the default robot disc must fi
 DEFAULT_START_CLEARANCE_M = 0.3  # a plain map's start needs this much room
 DEFAULT_START_CENTRE_WEIGHT = 0.1  # metres of clearance traded per metre away from the map centre
 PLAIN_VISIBILITY_RANGE_M = 30.0
-PLAIN_PRESETS = {"non_dense": 10, "dense": 25}
-_TOP_KEYS = {"name", "map", "visibility_range_m", "start", "obstacles", "people_regions"}
+PLAIN_PRESETS = MappingProxyType({"non_dense": 10, "dense": 25})
+_TOP_KEYS = frozenset({"name", "map", "visibility_range_m", "start", "obstacles", "people_regions"})
 
 def builtin_path(name: str) -> Path:
     """The TOML of a built-in scenario (``small`` or ``large``)."""

@@ -23,8 +23,7 @@ from common.mission.config import MissionConfig
 from common.mission.convert import area_views, pose_of, visible_obstacles
 from common.offline.plan import OfflinePlan
 from common.perception.visibility import ObservedMap
-from common.planning import fmm_path
-from common.planning.fmm_path import plan_path
+from common.planning.fmm import FrontCache, plan_path
 from common.planning.high_level import GoalDecision
 from common.planning.strategies import StrategyConfig, WorldView, make_strategy
 
@@ -64,27 +63,11 @@ class PlannerStage:
         self._goals_chosen: set[tuple[int, int]] = set()  # goal cells chosen so far (a new one is progress)
         self._closest_m = np.inf  # shortest path to the current goal so far, metres
         self._state = "running"
+        self._fronts = FrontCache()  # the FMM front of the last path, reused by the next (same goal)
 
     @property
     def strategy_name(self) -> str:
         return self._strategy.name
-
-    # -- snapshots (services/checkpoint.py) ------------------------------------------------
-    def __getstate__(self) -> dict:
-        """The whole stage, with the FMM front `plan_path` keeps for the next replan.
-
-        That front lives in `fmm_path` (one per process, i.e. per planner): a restored planner
-        must find the same one, or its next replan could differ in the last bits.
-        """
-        state = self.__dict__.copy()
-        state["_fmm_front"] = list(fmm_path._LAST_FRONT)
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        state = dict(state)
-        front = state.pop("_fmm_front", [])
-        self.__dict__.update(state)
-        fmm_path._LAST_FRONT[:] = front
 
     def update(
         self, pose_in: m.Pose, obstacles: m.Obstacles, areas_in: m.DynamicAreas, observed: m.ObservedDelta
@@ -203,6 +186,7 @@ class PlannerStage:
                 start_xy=view.robot.xy,
                 window_margin_m=self._cfg.fmm_window_m or None,
                 corridor=self._cfg.fmm_corridor,
+                fronts=self._fronts,
             )
         except PlanningError:
             return np.zeros((0, 2))

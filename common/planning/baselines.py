@@ -35,16 +35,16 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import skfmm
 from scipy import ndimage
 
 from common.errors import ConfigError
 from common.offline.plan import partition_of
+from common.planning.fmm.band import BandRun, BandSchedule, Widen, grow_band
 from common.planning.goal_geometry import source_cell
 from common.planning.high_level import GoalDecision, empty_decision
 from common.planning.standpoints import StandpointConfig, TriedStandpoints
-from common.planning.strategies import MadaStrategy, StrategyConfig
-from common.planning.velocity_map import VelocityMapConfig, velocity_map
+from common.planning.strategies import STRATEGIES, MadaStrategy, StrategyConfig
+from common.planning.velocity_map import StaticSpeeds, VelocityMapConfig, velocity_map
 
 if TYPE_CHECKING:
     from common.offline.plan import OfflinePlan
@@ -78,6 +78,7 @@ class _FrontierGoal:
     target_flat: np.ndarray  # frontier cells the goal was chosen for (nearest standpoint = the goal)
 
 
+@STRATEGIES.register("greedy")
 class GreedyStrategy:
     """Greedy (Sec. 8.1.3): the closest frontier by FMM travel time, no dynamic areas."""
 
@@ -94,6 +95,7 @@ class GreedyStrategy:
         self._plan = plan
         self._cfg = greedy or GreedyConfig()
         self._vm_cfg = VelocityMapConfig(safety_factor=cfg.safety_factor, robot_radius_m=robot.radius_m)
+        self._speeds = StaticSpeeds(plan)  # eq. (6)'s static parts, computed once
         grid = plan.grid
         self._shape = tuple(grid.shape)
         w = self._shape[1]
@@ -127,6 +129,7 @@ class GreedyStrategy:
             obstacles_xy=view.obstacles_xy,
             obstacle_radii_m=view.obstacle_radii_m,
             cfg=self._vm_cfg,
+            speeds=self._speeds,
         )
 
     def goal(self, view: WorldView, speed: np.ndarray, *, force: bool) -> GoalDecision:
@@ -267,30 +270,17 @@ def _nearest_by_travel_time(
     k0 = math.ceil(d0 / resolution_m) + 2
     near = speed[max(0, src_rc[0] - k0) : src_rc[0] + k0 + 1, max(0, src_rc[1] - k0) : src_rc[1] + k0 + 1]
     f_ref = float(near[near > 0].mean()) if (near > 0).any() else 1.0  # mean speed around the robot
-    t = 1.2 * (d0 + 2.0 * resolution_m) / f_ref
-    while True:
-        rad = math.ceil(1.2 * t * f_ref / resolution_m) + 4
-        r0, r1 = max(0, src_rc[0] - rad), min(h, src_rc[0] + rad + 1)
-        c0, c1 = max(0, src_rc[1] - rad), min(w, src_rc[1] + rad + 1)
-        full = (r1 - r0) * (c1 - c0) >= 0.5 * h * w
-        if full:
-            r0, r1, c0, c1 = 0, h, 0, w
-        sp = np.ascontiguousarray(speed[r0:r1, c0:c1])  # skfmm misreads non-contiguous views
-        blocked = sp <= 0
-        phi = np.ones(sp.shape)
-        phi[src_rc[0] - r0, src_rc[1] - c0] = 0.0  # D_r = 0 at the robot's cell centre
-        T = skfmm.travel_time(
-            np.ma.MaskedArray(phi, blocked), np.where(blocked, 1.0, sp), dx=resolution_m, order=order,
-            narrow=0.0 if full else t,
-        )
-        Td = np.where(np.ma.getmaskarray(T) | blocked, np.inf, np.ma.getdata(T))
+
+    def judge(run: BandRun) -> tuple[int, float] | Widen:
+        r0, r1, c0, c1 = run.box
+        Td = run.t_or_inf()
         inside = np.flatnonzero((cr >= r0) & (cr < r1) & (cc >= c0) & (cc < c1))
         vals = Td[cr[inside] - r0, cc[inside] - c0]
         k = int(np.argmin(vals)) if vals.size else -1
         best = float(vals[k]) if vals.size else math.inf
-        if full:
+        if run.whole:
             return (int(inside[k]), best) if math.isfinite(best) else (-1, math.inf)
-        t_b = t
+        t_b = run.t
         for edge, on_map_edge in (
             (Td[0, :], r0 == 0), (Td[-1, :], r1 == h), (Td[:, 0], c0 == 0), (Td[:, -1], c1 == w)
         ):
@@ -298,7 +288,12 @@ def _nearest_by_travel_time(
                 t_b = min(t_b, float(edge.min()))
         if best <= t_b:
             return int(inside[k]), best
-        t *= 2.0
+        return Widen(2.0 * run.t, exact_on_whole=True)
+
+    schedule = BandSchedule(reach=1.2, speed_bound=f_ref, pad_cells=4, whole_share=0.5)
+    first = Widen(1.2 * (d0 + 2.0 * resolution_m) / f_ref, exact_on_whole=True)
+    return grow_band(speed, src_rc, resolution_m=resolution_m, schedule=schedule, first=first, judge=judge,
+                     order=order, source_at="centre")
 
 
 # --------------------------------------------------------------------------- MADP
@@ -315,6 +310,7 @@ class PartitionArea:
     source_area_ids: tuple[int, ...]  # the dynamic areas that made this partition dynamic
 
 
+@STRATEGIES.register("madp")
 class MadpStrategy(MadaStrategy):
     """MADP: MADA with every dynamic area replaced by the whole partitions it lies in (Sec. 8.1.3)."""
 
@@ -421,4 +417,5 @@ class MadpStrategy(MadaStrategy):
             obstacles_xy=view.obstacles_xy,
             obstacle_radii_m=view.obstacle_radii_m,
             cfg=self._vm_cfg,
+            speeds=self._speeds,
         )

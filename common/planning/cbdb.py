@@ -29,9 +29,9 @@ import numpy as np
 from scipy import ndimage
 
 from common.errors import ConfigError, PlanningError
-from common.planning.fmm_path import plan_path
+from common.planning.fmm import FrontCache, plan_path
 from common.planning.high_level import GoalDecision
-from common.planning.strategies import MadaStrategy, StrategyConfig
+from common.planning.strategies import STRATEGIES, MadaStrategy, StrategyConfig
 from common.planning.velocity_map import _disc_cells, velocity_map
 
 if TYPE_CHECKING:
@@ -89,6 +89,7 @@ class CbdbChoice:
     cost_through: float
 
 
+@STRATEGIES.register("cbdb")  # Sec. 8.4.1
 class CbdbStrategy(MadaStrategy):
     """CBDB (Sec. 8.4.1): blockages around people, the path through or around them by cost."""
 
@@ -102,6 +103,7 @@ class CbdbStrategy(MadaStrategy):
         self._v_max = float(robot.v_max_mps)
         self._last_goal_xy: tuple[float, float] | None = None
         self.last_choice: CbdbChoice | None = None
+        self._fronts = FrontCache()  # the FMM front of the last candidate path (the stage keeps its own)
 
     def _cost(self, path: np.ndarray, labels: np.ndarray, counts: np.ndarray) -> float:
         if path.shape[0] < 2:
@@ -118,7 +120,7 @@ class CbdbStrategy(MadaStrategy):
     def _path(self, F, goal_xy, start_xy) -> np.ndarray | None:
         try:
             pp = plan_path(F, grid=self._plan.grid, goal_xy=np.asarray(goal_xy), start_xy=start_xy,
-                           window_margin_m=self._cb.window_margin_m)
+                           window_margin_m=self._cb.window_margin_m, fronts=self._fronts)
         except PlanningError:
             return None
         return np.asarray(pp.points_xy)
@@ -131,7 +133,8 @@ class CbdbStrategy(MadaStrategy):
     def choose(self, view: WorldView, goal_xy: tuple[float, float] | None) -> CbdbChoice:
         """The around / through decision for ``goal_xy`` (None: the through map, undecided)."""
         base = velocity_map(self._plan, areas=(), obstacles_xy=view.obstacles_xy,
-                            obstacle_radii_m=view.obstacle_radii_m, cfg=self._vm_cfg)
+                            obstacle_radii_m=view.obstacle_radii_m, cfg=self._vm_cfg,
+                            speeds=self._speeds)
         labels, counts = blockages(self._plan.grid, view.obstacles_xy, self._cb.r_block_m)
         start = np.asarray(view.robot.xy, dtype=np.float64)
         r, c = _disc_cells(self._plan.grid, start.reshape(1, 2), np.array([self._cb.r_block_m]))

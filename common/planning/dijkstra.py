@@ -24,8 +24,8 @@ import numpy as np
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
-from common.planning.strategies import MadaStrategy
-from common.planning.velocity_map import velocity_map
+from common.planning.strategies import STRATEGIES, MadaStrategy
+from common.planning.velocity_map import StaticSpeeds, velocity_map
 
 if TYPE_CHECKING:
     from common.planning.strategies import WorldView
@@ -45,12 +45,14 @@ def static_costmap_speed(plan) -> np.ndarray:
 
 
 def costmap_speed(
-    plan, *, obstacles_xy, obstacle_radii_m, cfg, static: np.ndarray | None = None
+    plan, *, obstacles_xy, obstacle_radii_m, cfg, static: np.ndarray | None = None,
+    speeds: StaticSpeeds | None = None,
 ) -> np.ndarray:
     """float64 [H, W]: 1 on free costmap cells, 0 on lethal ones (C-space walls, inflated obstacles),
     ``NEAR_WALL_SPEED`` within ``INFLATION_M`` of the C-space border (a thin inflation band, as
     move_base's, so that a DWA can follow the path; narrow doors stay passable)."""
-    F = velocity_map(plan, areas=(), obstacles_xy=obstacles_xy, obstacle_radii_m=obstacle_radii_m, cfg=cfg)
+    F = velocity_map(plan, areas=(), obstacles_xy=obstacles_xy, obstacle_radii_m=obstacle_radii_m, cfg=cfg,
+                     speeds=speeds)
     base = static_costmap_speed(plan) if static is None else static
     return np.where(F > 0, base, 0.0)
 
@@ -81,6 +83,7 @@ def dijkstra_distance_m(free: np.ndarray, source_rc, *, resolution_m: float) -> 
     return d.reshape(h, w)
 
 
+@STRATEGIES.register("dd")  # Sec. 8.3.2 Dijkstra + DWA
 class DdStrategy(MadaStrategy):
     """dd: the high-level planner's goals, shortest paths on the binary inflated costmap (no areas)."""
 
@@ -93,5 +96,5 @@ class DdStrategy(MadaStrategy):
     def velocity_map(self, view: WorldView) -> np.ndarray:
         return costmap_speed(
             self._plan, obstacles_xy=view.obstacles_xy, obstacle_radii_m=view.obstacle_radii_m,
-            cfg=self._vm_cfg, static=self._static,
+            cfg=self._vm_cfg, static=self._static, speeds=self._speeds,
         )

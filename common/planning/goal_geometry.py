@@ -8,9 +8,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import skfmm
 
 from common.cells import nonzero_rc
+from common.planning.fmm.band import BandRun, BandSchedule, Widen, grow_band
 
 _SOURCE_SEARCH_M = 2.0  # radius searched for a passable source cell when the robot's cell has F = 0
 
@@ -91,33 +91,25 @@ def travel_time_at(
     without band if that band reaches none). Candidates beyond the band come back inf: only the
     nearest one is exact, which is all `plan_goal` reads (an argmin).
     """
-    h, w = speed.shape
+    w = speed.shape[1]
     cr, cc = np.divmod(cand_flat, w)
     pos = speed > 0
     f_max = float(speed.max())
     f_mean = float(speed[pos].mean())
     d0 = float(np.min(np.hypot(cr - src_rc[0], cc - src_rc[1]))) * resolution_m
-    t = 2.0 * (d0 + 2.0 * resolution_m) / f_mean
-    while True:
-        rad = math.ceil(t * f_max / resolution_m) + 2
-        r0, r1 = max(0, src_rc[0] - rad), min(h, src_rc[0] + rad + 1)
-        c0, c1 = max(0, src_rc[1] - rad), min(w, src_rc[1] + rad + 1)
-        full = (r1 - r0) * (c1 - c0) >= 0.5 * h * w
-        if full:
-            r0, r1, c0, c1 = 0, h, 0, w
-        sp = np.ascontiguousarray(speed[r0:r1, c0:c1])  # skfmm misreads non-contiguous views
-        phi = np.ones(sp.shape)
-        phi[src_rc[0] - r0, src_rc[1] - c0] = 0.0
-        phi = np.ma.MaskedArray(phi, sp <= 0)
-        box = (r0, r1, c0, c1)
+
+    def judge(run: BandRun) -> np.ndarray | Widen:
         # banded on the whole map too: the nearest candidate within the band has its exact D_r and
         # every other is farther (a whole-map run cost 200 ms on `large`); none within: no band
-        out = at_cells(skfmm.travel_time(phi, sp, dx=resolution_m, narrow=t), box, cr, cc)
-        if np.isfinite(out).any():
+        out = at_cells(run.T, run.box, cr, cc)
+        if np.isfinite(out).any() or (run.whole and run.t <= 0):
             return out
-        if full:
-            return at_cells(skfmm.travel_time(phi, sp, dx=resolution_m, narrow=0.0), box, cr, cc)
-        t *= 2.0
+        return Widen(0.0 if run.whole else 2.0 * run.t)
+
+    schedule = BandSchedule(reach=1.0, speed_bound=f_max, pad_cells=2, whole_share=0.5)
+    first = Widen(2.0 * (d0 + 2.0 * resolution_m) / f_mean)
+    return grow_band(speed, src_rc, resolution_m=resolution_m, schedule=schedule, first=first, judge=judge,
+                     source_at="centre")
 
 
 def at_cells(

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from common.errors import ConfigError
-from common.planning.strategies import MadaStrategy, StrategyConfig
+from common.planning.strategies import STRATEGIES, MadaStrategy, StrategyConfig
 from common.planning.velocity_map import velocity_map
 
 if TYPE_CHECKING:
@@ -159,6 +159,7 @@ class VelocityEstimator:
         return vel
 
 
+@STRATEGIES.register("mada-sfmm")  # Sec. 8.4.2
 class MadaSfmmStrategy(MadaStrategy):
     """MADA-SFMM: eq. (6) with the dynamic areas, times the social space (Sec. 8.4.2)."""
 
@@ -184,12 +185,14 @@ class MadaSfmmStrategy(MadaStrategy):
             obstacles_xy=view.obstacles_xy,
             obstacle_radii_m=view.obstacle_radii_m,
             cfg=self._vm_cfg,
+            speeds=self._speeds,
         )
         vel = self._vel.update(view.obstacles_xy, view.stamp_s)
         return social_speed(F, grid=self._plan.grid, people_xy=view.obstacles_xy, velocities_xy=vel,
                             cfg=self._social)
 
 
+@STRATEGIES.register("m-sfmm")  # Sec. 8.4.2
 class MSfmmStrategy(MadaSfmmStrategy):
     """M-SFMM: the high-level planner on the static map + visible obstacles + social space, no areas."""
 

@@ -11,7 +11,6 @@ descent on that F (Sec. 7.2.2), and the follower is chosen separately.
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,7 +22,8 @@ from common.errors import ConfigError
 from common.geometry import Pose2D
 from common.offline.plan import OfflinePlan
 from common.planning.high_level import GoalDecision, HighLevelConfig, HighLevelPlanner
-from common.planning.velocity_map import VelocityMapConfig, velocity_map
+from common.planning.velocity_map import StaticSpeeds, VelocityMapConfig, velocity_map
+from common.registry import Registry
 from common.robot import RobotConfig
 
 
@@ -71,6 +71,7 @@ class MadaStrategy:
     def __init__(self, plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> None:
         self._plan = plan
         self._vm_cfg = VelocityMapConfig(safety_factor=cfg.safety_factor, robot_radius_m=robot.radius_m)
+        self._speeds = StaticSpeeds(plan)  # eq. (6)'s static parts, computed once
         self._high = HighLevelPlanner(
             plan, HighLevelConfig(visibility_range_m=cfg.visibility_range_m, v_max_mps=robot.v_max_mps)
         )
@@ -94,6 +95,7 @@ class MadaStrategy:
             obstacles_xy=view.obstacles_xy,
             obstacle_radii_m=view.obstacle_radii_m,
             cfg=self._vm_cfg,
+            speeds=self._speeds,
         )
         self._vm_memo = (key, speed.copy())
         return speed
@@ -129,36 +131,13 @@ def _velocity_inputs_key(view: WorldView) -> tuple:
     return (_array_key(view.obstacles_xy), _array_key(view.obstacle_radii_m), areas)
 
 
-StrategyFactory = Callable[..., Strategy]
-
-
-def _lazy(module: str, class_name: str) -> StrategyFactory:
-    """A factory importing ``module`` on first use (those modules import this one)."""
-
-    def make(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
-        cls = getattr(importlib.import_module(module), class_name)
-        return cls(plan, robot=robot, cfg=cfg)
-
-    make.__name__ = f"make_{class_name}"
-    return make
-
-
-STRATEGIES: dict[str, StrategyFactory] = {
-    "mada": MadaStrategy,
-    "greedy": _lazy("common.planning.baselines", "GreedyStrategy"),
-    "madp": _lazy("common.planning.baselines", "MadpStrategy"),
-    "m-sfmm": _lazy("common.planning.social", "MSfmmStrategy"),  # Sec. 8.4.2
-    "mada-sfmm": _lazy("common.planning.social", "MadaSfmmStrategy"),  # Sec. 8.4.2
-    "cbdb": _lazy("common.planning.cbdb", "CbdbStrategy"),  # Sec. 8.4.1
-    "dd": _lazy("common.planning.dijkstra", "DdStrategy"),  # Sec. 8.3.2 Dijkstra + DWA
-}
+StrategyFactory = Callable[..., Strategy]  # factory(plan, *, robot, cfg) -> Strategy
+# filled by the strategy modules (``@STRATEGIES.register(name)``); importing `common.planning` imports
+# them all (its __init__), so the registry is complete wherever it is read
+STRATEGIES: Registry[StrategyFactory] = Registry("strategy")
+STRATEGIES.register("mada")(MadaStrategy)
 
 
 def make_strategy(name: str, plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
     """Build the strategy registered under ``name``; an unknown name is a ConfigError."""
-    try:
-        factory = STRATEGIES[name]
-    except KeyError:
-        choices = ", ".join(sorted(STRATEGIES))
-        raise ConfigError(f"unknown strategy {name!r}; choose one of: {choices}") from None
-    return factory(plan, robot=robot, cfg=cfg)
+    return STRATEGIES.get_factory(name)(plan, robot=robot, cfg=cfg)

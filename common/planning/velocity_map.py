@@ -47,49 +47,53 @@ class VelocityMapConfig:
             )
 
 
-_STATIC_CACHE: OrderedDict[int, tuple[Any, np.ndarray]] = OrderedDict()
-_STATIC_CACHE_SIZE = 4  # plans kept (strong references: an OfflinePlan lives for the whole mission)
-
-
 def static_speed(plan: Any) -> np.ndarray:
-    """F without dynamic information: ``D_so + 1`` on C-space, 0 elsewhere (eq. (6) with no area).
-
-    The result is read-only and cached per plan object (small LRU on identity), so calling it every
-    cycle is free. A plan's arrays are assumed not to change after it is built.
-    """
-    hit = _STATIC_CACHE.get(id(plan))
-    if hit is not None and hit[0] is plan:
-        _STATIC_CACHE.move_to_end(id(plan))
-        return hit[1]
-    d_so = np.asarray(plan.d_so_m, dtype=np.float64)
-    speed = np.where(np.asarray(plan.cspace_free, dtype=bool), d_so + 1.0, 0.0)
-    speed.setflags(write=False)
-    _STATIC_CACHE[id(plan)] = (plan, speed)
-    while len(_STATIC_CACHE) > _STATIC_CACHE_SIZE:
-        _STATIC_CACHE.popitem(last=False)
-    return speed
-
-
-_FREE_CACHE: OrderedDict[tuple[int, int], tuple[Any, np.ndarray]] = OrderedDict()
-_FREE_CACHE_SIZE = 3  # maps kept (the latest values of n_max): each is a float64 map, 6 MB on
-# `large`; more entries only hold memory (n_max changes rarely, a miss costs one full-map np.where)
+    """F without dynamic information: ``D_so + 1`` on C-space, 0 elsewhere (eq. (6) with no area),
+    read-only (`StaticSpeeds` keeps it for a planner)."""
+    return _free_speed(plan, 0)
 
 
 def _free_speed(plan: Any, n_max: int) -> np.ndarray:
-    """Eq. (6) outside every area, ``D_so + n_max + 1`` on C-space and 0 elsewhere (read-only, cached
-    per plan object and n_max: the areas' n_max changes rarely, so most cycles copy instead of compute)."""
-    key = (id(plan), int(n_max))
-    hit = _FREE_CACHE.get(key)
-    if hit is not None and hit[0] is plan:
-        _FREE_CACHE.move_to_end(key)
-        return hit[1]
+    """Eq. (6) outside every area, ``D_so + n_max + 1`` on C-space and 0 elsewhere (read-only)."""
     cspace = np.asarray(plan.cspace_free, dtype=bool)
     speed = np.where(cspace, np.asarray(plan.d_so_m, dtype=np.float64) + (n_max + 1.0), 0.0)
     speed.setflags(write=False)
-    _FREE_CACHE[key] = (plan, speed)
-    while len(_FREE_CACHE) > _FREE_CACHE_SIZE:
-        _FREE_CACHE.popitem(last=False)
     return speed
+
+
+_FREE_KEPT = 3  # maps kept (the latest values of n_max): each is a float64 map, 6 MB on `large`; more
+# entries only hold memory (n_max changes rarely, a miss costs one full-map np.where)
+
+
+class StaticSpeeds:
+    """The parts of eq. (6) that depend on the plan only, computed once per planner: the static speed
+    and the free-space speed for the latest values of n_max (read-only arrays; a plan's arrays never
+    change after it is built). A cache, so it is not part of a snapshot: a restored planner starts
+    with an empty one (the same values)."""
+
+    def __init__(self, plan: Any) -> None:
+        self._plan = plan
+        self._free: OrderedDict[int, np.ndarray] = OrderedDict()  # n_max -> D_so + n_max + 1
+
+    def __reduce__(self) -> tuple:
+        return (StaticSpeeds, (self._plan,))
+
+    def static(self) -> np.ndarray:
+        """`static_speed` of the plan."""
+        return self.free(0)
+
+    def free(self, n_max: int) -> np.ndarray:
+        """``D_so + n_max + 1`` on C-space, 0 elsewhere."""
+        key = int(n_max)
+        hit = self._free.get(key)
+        if hit is not None:
+            self._free.move_to_end(key)
+            return hit
+        speed = _free_speed(self._plan, key)
+        self._free[key] = speed
+        while len(self._free) > _FREE_KEPT:
+            self._free.popitem(last=False)
+        return speed
 
 
 def _disc_cells(grid: Any, centres_xy: np.ndarray, radii_m: np.ndarray) -> np.ndarray:
@@ -123,21 +127,25 @@ def velocity_map(
     obstacles_xy: np.ndarray | Sequence[Sequence[float]] = (),
     obstacle_radii_m: np.ndarray | Sequence[float] = (),
     cfg: VelocityMapConfig = VelocityMapConfig(),
+    speeds: StaticSpeeds | None = None,
 ) -> np.ndarray:
     """Eq. (6): the wavefront speed F, float64 [H, W], 0 = impassable.
 
     ``plan`` needs ``grid``, ``d_so_m`` and ``cspace_free`` (an ``OfflinePlan``); ``areas`` are dynamic
     areas with ``cells_rc`` int [K, 2] (already buffered), ``n_obstacles`` and ``dense``;
-    ``obstacles_xy`` (K, 2) / ``obstacle_radii_m`` (K,) the visible dynamic obstacles x_do.
+    ``obstacles_xy`` (K, 2) / ``obstacle_radii_m`` (K,) the visible dynamic obstacles x_do. ``speeds``:
+    the planner's `StaticSpeeds` of this plan (without, the static parts are computed anew).
     """
     grid = plan.grid
     h, w = grid.shape
     areas = tuple(areas)
     if not areas:
-        F = np.array(static_speed(plan), dtype=np.float64)  # writable copy
+        static = speeds.static() if speeds is not None else static_speed(plan)
+        F = np.array(static, dtype=np.float64)  # writable copy
     else:
         n_max = max(int(a.n_obstacles) for a in areas)
-        F = np.array(_free_speed(plan, n_max), dtype=np.float64)  # writable copy
+        free = speeds.free(n_max) if speeds is not None else _free_speed(plan, n_max)
+        F = np.array(free, dtype=np.float64)  # writable copy
         flats, values = [], []
         for a in areas:  # loop over areas (few), cells handled vectorised
             rc = np.asarray(a.cells_rc, dtype=np.intp).reshape(-1, 2)
