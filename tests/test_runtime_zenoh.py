@@ -1,4 +1,4 @@
-"""The Zenoh runtime against real sessions on loopback (services/runtime.py).
+"""The Zenoh runtime against real sessions on loopback (services/runtime/).
 
 Every test closes its sessions (a session left open hangs the interpreter at exit); waits are
 on conditions with deadlines, never bare sleeps.
