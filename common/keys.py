@@ -4,16 +4,27 @@ The processes of the stack (sensing, perception Sec. 7.2.1 / Alg. 3, high-level 
 Sec. 7.2.2 / Alg. 2, low-level FMM planner Sec. 7.1, follower Sec. 7.2.3 / Alg. 4-5) talk
 over keys under ``mada/<robot>/``; a robot namespace isolates one mission from another on the
 same network. No other module spells a key string: services take a ``Keys`` and read its
-properties. Pure module (no zenoh import); each property's docstring names the
-``common.messages`` type carried on that key.
+properties. Pure module (no zenoh import). `KEY_TYPES` binds each key to the ``common.messages``
+type it carries, in this one place: the runtime refuses a publisher or subscriber of another type
+(`Keys.type_of`), and tests check docs/architecture.md's table against it.
 """
 
 import re
 from dataclasses import dataclass
+from types import MappingProxyType
 
+from common import messages as m
 from common.errors import ConfigError
 
 PREFIX = "mada"
+# key leaf -> the message type carried on it (queryables: the type of the reply)
+KEY_TYPES = MappingProxyType({
+    "clock": m.Clock, "pose": m.Pose, "scan": m.Scan, "obstacle_points": m.ObstaclePoints,
+    "obstacles": m.Obstacles, "dynamic_areas": m.DynamicAreas, "observed": m.ObservedDelta,
+    "observed_snapshot": m.ObservedSnapshot, "goal": m.Goal, "path": m.Path,
+    "mission_status": m.MissionStatus, "cmd_vel": m.CmdVel, "cmd_preview": m.CmdVel,
+    "sim_status": m.MissionStatus, "map": m.MapMsg, "mission_config": m.MissionConfigMsg,
+})
 _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
@@ -127,6 +138,11 @@ class Keys:
     def mission_config(self) -> str:
         """MissionConfigMsg (queryable): the mission configuration."""
         return self._k("mission_config")
+
+    def type_of(self, key: str) -> type[m.Message] | None:
+        """The message type bound to ``key`` of this namespace (`KEY_TYPES`); None for other keys."""
+        prefix = self._k("")
+        return KEY_TYPES.get(key[len(prefix):]) if key.startswith(prefix) else None
 
     def liveliness(self, service: str) -> str:
         """``mada/<robot>/alive/<service>``: the liveliness token of one service."""

@@ -457,13 +457,10 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[n:]
 
 
-def open_store(args: Any, mission_id: str, service: str, setup: Any) -> StateStore | None:
-    """The state store of a service from its options (None without ``--state-dir``)."""
-    if getattr(args, "state_dir", None) is None:
+def open_store(cfg: StateConfig | None, mission_id: str, service: str, setup: Any) -> StateStore | None:
+    """The state store of a service of the mission ``setup`` (None without a state config)."""
+    if cfg is None:
         return None
-    key_file = getattr(args, "state_key", None)
-    cfg = StateConfig(Path(args.state_dir), snapshot_s=float(args.snapshot_s),
-                      key_file=Path(key_file) if key_file else None)
     return StateStore(
         cfg, mission_id, service, fingerprint=fingerprint(setup.cfg.to_json()), static=static_objects(setup)
     )

@@ -126,7 +126,7 @@ def check_before_start(args: argparse.Namespace) -> None:
     scenario and its map, the people count, the output, recordings and state folders."""
     from common.mission.setup import resolve_config
     from common.sim.people import check_people_fit
-    from services.cli import mission_config_from_args
+    from services.mission_options import mission_config_from_args
 
     check_writable(args.out, "output folder")
     if not args.no_rrd:
@@ -279,7 +279,7 @@ def stop_processes(procs, grace_s: float = 10.0) -> None:
 
 
 def run_up_command(args: argparse.Namespace) -> int:
-    from services.cli import print_summary
+    from services.mission_cmd import print_summary
 
     result = run_up(args)
     if result.summary is not None:

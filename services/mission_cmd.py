@@ -83,7 +83,7 @@ def live_viewer(args: argparse.Namespace) -> str | None:
 
         import rerun as rr
 
-        from services.cli import VIEWER_URL
+        from services.mission_options import VIEWER_URL
 
         exe = Path(sys.executable).with_name("rerun")
         rr.spawn(port=9876, connect=False, executable_path=str(exe) if exe.exists() else None)
@@ -92,7 +92,7 @@ def live_viewer(args: argparse.Namespace) -> str | None:
 
 
 def run_mission_command(args: argparse.Namespace) -> int:
-    from services.cli import mission_config_from_args, print_summary
+    from services.mission_options import mission_config_from_args
 
     cfg = mission_config_from_args(args)
     prepare_out_dir(args.out)
@@ -139,3 +139,24 @@ def run_offline_command(args: argparse.Namespace) -> int:
         f" wrote {args.out}/offline.png and offline.json"
     )
     return 0
+
+
+def print_summary(summary: dict, *, out: Path | None = None) -> None:
+    keys = (
+        "map",
+        "strategy",
+        "seed",
+        "obstacles",
+        "end_reason",
+        "monitored_ratio",
+        "collided",
+        "path_length_m",
+        "mission_time_s",
+        "min_obstacle_distance_m",
+        "planning_ms",
+        "steps",
+        "wall_time_s",
+    )
+    print(json.dumps({k: summary.get(k) for k in keys}, indent=1))
+    if out is not None:
+        print(f"wrote {out}")

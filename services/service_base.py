@@ -23,6 +23,7 @@ from common.grid import GridMap
 from common.keys import Keys
 from common.mission.config import MissionConfig
 from common.mission.setup import MissionSetup, setup_from_grid
+from services.checkpoint import StateConfig
 from services.runtime import Node, ZenohConfig, install_signal_handlers
 
 EXIT_USAGE = 2
@@ -103,10 +104,18 @@ def add_state_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--snapshot-s",
         type=_non_negative_float,
-        default=2.0,
+        default=StateConfig.snapshot_s,
         help="with --state-dir: snapshot the state once the steps since the last snapshot took this "
         "many seconds of computation (bounds the replay on restart)",
     )
+
+
+def state_config_from_args(args: argparse.Namespace) -> StateConfig | None:
+    """The state options of `add_state_options` as a StateConfig; None without ``--state-dir``."""
+    if args.state_dir is None:
+        return None
+    return StateConfig(Path(args.state_dir), snapshot_s=float(args.snapshot_s),
+                       key_file=Path(args.state_key) if args.state_key else None)
 
 
 def positive_seconds(text: str) -> float:

@@ -290,12 +290,11 @@ def test_bare_mada_prints_usage(run_mada):
 def test_mission_help_names_every_strategy_and_follower_with_defaults(run_mada):
     from common.follower import FOLLOWERS
     from common.planning.strategies import STRATEGIES
-    from services import cli
+    from services import mission_options
 
-    assert set(cli.STRATEGY_NAMES) == set(STRATEGIES) and set(cli.FOLLOWER_NAMES) == set(FOLLOWERS)
-    from common.mission.config import MEMORY_MODES
-
-    assert cli.MEMORY_MODES == MEMORY_MODES
+    assert set(mission_options.STRATEGY_NAMES) == set(STRATEGIES)
+    assert set(mission_options.FOLLOWER_NAMES) == set(FOLLOWERS)
+    from common.defaults import MEMORY_MODES
     text = " ".join(run_mada(["mission", "--help"], timeout_s=60).stdout.split())
     for name in (*STRATEGIES, *FOLLOWERS, *MEMORY_MODES, "--config", "--connect", "--spawn"):
         assert name in text, name
@@ -323,7 +322,8 @@ def test_config_file_sets_the_mission_and_options_win(tmp_path, run_mada):
     s = _summary(out)
     assert s["seed"] == 4 and s["mission_time_s"] <= 3.0 + 1e-9  # the option wins, the file sets the rest
     assert s["o_th"] == 0.2 and s["obstacles"] == load_scenario("small").obstacle_presets["dense"]
-    from services.cli import mission_config_from_args, parse_args
+    from services.cli import parse_args
+    from services.mission_options import mission_config_from_args
 
     args = parse_args(["up", "--config", str(cfg), "--max-time", "5"])
     mission = mission_config_from_args(args)

@@ -213,7 +213,7 @@ def test_every_variable_has_a_default():
 
 
 def test_simulator_command_parses_with_its_own_options(compose, monkeypatch):
-    from services.cli import mission_config_from_args
+    from services.mission_options import mission_config_from_args
     from services.service_base import ServiceParser, add_service_options
     from services.simulator.service import configure
 

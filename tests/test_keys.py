@@ -55,3 +55,32 @@ def test_every_key_is_under_its_own_namespace(robot, other, service):
     if other != robot:
         assert not set(keys) & {getattr(Keys(other), t) for t in TOPICS}
     assert k.service_from_liveliness(k.liveliness(service)) == service
+
+
+def test_each_key_is_bound_to_one_message_type_and_the_docs_table_agrees():
+    """`KEY_TYPES` is the one binding of keys to message types; docs/architecture.md's key table
+    names the same type for every key."""
+    import re
+    from pathlib import Path
+
+    from common import messages as m
+    from common.keys import KEY_TYPES
+
+    k = Keys("r1")
+    assert set(TOPICS) <= set(KEY_TYPES)
+    assert all(k.type_of(getattr(k, leaf)) is t for leaf, t in KEY_TYPES.items())
+    assert set(KEY_TYPES.values()) == set(m.message_types())  # every message type travels on some key
+    assert k.type_of(k.liveliness("planner")) is None and k.type_of(Keys("r2").scan) is None
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "architecture.md").read_text()
+    rows = dict(re.findall(r"^\| `([a-z_]+)` \| (\w+)", doc, flags=re.M))
+    assert {leaf: t.__name__ for leaf, t in KEY_TYPES.items()} == rows
+
+
+def test_the_runtime_refuses_a_type_the_key_is_not_bound_to():
+    from common import messages as m
+    from services.runtime import Node
+
+    node = Node("probe", Keys("r1"), announce=False)  # not opened: the check comes first
+    with pytest.raises(ConfigError, match="carries Pose"):
+        node.latest(Keys("r1").pose, m.Clock)
+    assert node._bound(Keys("r1").pose, None) is m.Pose

@@ -22,7 +22,8 @@ from common import messages as m
 from common.keys import Keys
 from common.mission.runner import run_mission
 from common.mission.setup import resolve_config
-from services.cli import build_parser, mission_config_from_args
+from services.cli import build_parser
+from services.mission_options import mission_config_from_args
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 from services.service_base import map_msg
 

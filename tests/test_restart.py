@@ -458,7 +458,8 @@ def test_a_service_on_a_damaged_log_exits_with_one_line_instead_of_resuming(tmp_
     """Row 6 as a process: the restarted simulator used to resume on the shortened log (exit 0, a
     different mission); now it refuses before the mission runs."""
     from common.mission.setup import resolve_config, setup_from_grid
-    from services.cli import build_parser, mission_config_from_args
+    from services.cli import build_parser
+    from services.mission_options import mission_config_from_args
 
     args = ["--max-time", "1", "--mission-id", "m1"]
     resolved, scenario = resolve_config(mission_config_from_args(build_parser().parse_args(

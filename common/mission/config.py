@@ -11,11 +11,11 @@ import json
 import math
 from dataclasses import dataclass, field
 
+from common.defaults import MEMORY_MODE, MEMORY_MODES, O_TH, SAFETY_FACTOR
 from common.errors import ConfigError
 from common.robot import RobotConfig
 
 OBSTACLE_SPEEDS = ("slow", "fast")
-MEMORY_MODES = ("keep_all", "forget_empty_areas", "forget_all", "forget_in_sight")
 
 
 @dataclass(frozen=True)
@@ -29,9 +29,9 @@ class MissionConfig:
     max_time_s: float = 600.0  # mission time limit, simulated seconds
     dt_s: float = 0.1  # control / simulation period, seconds
     replan_period_s: float = 0.5  # steady low-level replanning period, seconds (Sec. 7.2)
-    o_th: float = 0.10  # occupancy threshold O_th as a fraction (Sec. 7.2.2)
-    safety_factor: float = 1.5  # safety distance as a multiple of the robot radius (Sec. 8.2.3)
-    memory_mode: str = "forget_empty_areas"  # area memory mode (Sec. 8.2.4)
+    o_th: float = O_TH  # occupancy threshold O_th as a fraction (Sec. 7.2.2)
+    safety_factor: float = SAFETY_FACTOR  # safety distance as a multiple of the robot radius (Sec. 8.2.3)
+    memory_mode: str = MEMORY_MODE  # area memory mode (Sec. 8.2.4)
     projection_s: float = 0.0  # horizon of obstacle motion projection, seconds (Sec. 8.3.1); 0 = off
     visibility_range_m: float | None = None  # monitoring range r_v; None = the scenario's
     start: tuple[float, float, float] | None = None  # robot start (x, y, yaw); None = the scenario's

@@ -44,6 +44,7 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 
 from common.cells import nonzero_rc
+from common.defaults import MEMORY_MODE, MEMORY_MODES, O_TH
 from common.errors import ConfigError
 from common.grid import GridMap
 from common.perception.tracking import Track
@@ -59,13 +60,11 @@ __all__ = [
     "rasterize_polygon",
 ]
 
-MEMORY_MODES = ("keep_all", "forget_empty_areas", "forget_all", "forget_in_sight")
-
 
 @dataclass(frozen=True)
 class DynamicAreaConfig:
-    o_th: float = 0.10  # occupancy threshold O_th as a fraction in [0, 1]: dense if density > o_th
-    memory_mode: str = "forget_empty_areas"  # one of MEMORY_MODES (Sec. 8.2.4 (i)-(iv))
+    o_th: float = O_TH  # occupancy threshold O_th as a fraction in [0, 1]: dense if density > o_th
+    memory_mode: str = MEMORY_MODE  # one of MEMORY_MODES (Sec. 8.2.4 (i)-(iv))
     margin_m: float = 0.3  # safety margin added around each area for planning, metres
     projection_s: float = 0.0  # Sec. 8.3.1 prediction horizon, seconds (0 = off)
     projection_step_s: float = 0.25  # time step between predicted positions, seconds

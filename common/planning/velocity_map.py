@@ -28,12 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from common.defaults import SAFETY_FACTOR
 from common.errors import ConfigError
 
 
 @dataclass(frozen=True)
 class VelocityMapConfig:
-    safety_factor: float = 1.5  # dynamic obstacles are inflated by safety_factor * robot radius (Sec. 8.2.3)
+    safety_factor: float = SAFETY_FACTOR  # dynamic obstacles inflated by safety_factor * R (Sec. 8.2.3)
     robot_radius_m: float = 0.2  # robot radius R, metres
 
     def __post_init__(self) -> None:

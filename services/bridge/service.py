@@ -219,7 +219,7 @@ def safe_command(now_s: float, *, running: bool, cmd: m.CmdVel | None, cmd_wall_
 
 # --------------------------------------------------------------------------- options
 def configure(p: argparse.ArgumentParser) -> None:
-    from services.cli import add_mission_options
+    from services.mission_options import add_mission_options
 
     add_mission_options(p, config_file=False)  # --config is the bridge's own TOML, below
     p.set_defaults(map=MAP_FROM_TOPIC, config_is_mission=False)  # --map PATH.yaml for a map_server file
@@ -268,7 +268,7 @@ def _load_map_file(spec: str) -> GridMap:
 def _mission_config(
     args: argparse.Namespace, mission_table: dict, map_label: str, start: Pose2D
 ) -> MissionConfig:
-    from services.cli import mission_config_from_args
+    from services.mission_options import mission_config_from_args
 
     ns = argparse.Namespace(**vars(args))
     ns.map, ns.start = map_label, None

@@ -31,6 +31,7 @@ from services.service_base import (
     positive_seconds,
     refuse_step,
     service_main,
+    state_config_from_args,
 )
 
 NAME = "follower"
@@ -102,7 +103,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
             max_step=last_step(setup),
             on_reject=node.reject,
         )
-        store = open_store(args, net.mission_id, NAME, setup)
+        store = open_store(state_config_from_args(args), net.mission_id, NAME, setup)
         state, resumed = resume(store, FollowerState(stage), node.log)
         if resumed is not None:
             resume_joiner(joiner, resumed.last_step)

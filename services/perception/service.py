@@ -33,6 +33,7 @@ from services.service_base import (
     serve_observed,
     service_main,
     stamp_guard,
+    state_config_from_args,
 )
 
 NAME = "perception"
@@ -74,7 +75,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     keys = node.keys
     net = fetch_setup(node, args.startup_timeout)
     setup = net.setup
-    store = open_store(args, net.mission_id, NAME, setup)
+    store = open_store(state_config_from_args(args), net.mission_id, NAME, setup)
     fresh = PerceptionState(PerceptionStage(setup.plan, setup.target, setup.perception_config()))
     state, resumed = resume(store, fresh, node.log)
     stage = state.stage

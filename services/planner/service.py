@@ -35,6 +35,7 @@ from services.service_base import (
     serve_observed,
     service_main,
     stamp_guard,
+    state_config_from_args,
 )
 
 NAME = "planner"
@@ -96,7 +97,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     keys = node.keys
     net = fetch_setup(node, args.startup_timeout)
     setup = net.setup
-    store = open_store(args, net.mission_id, NAME, setup)
+    store = open_store(state_config_from_args(args), net.mission_id, NAME, setup)
     stage = PlannerStage(setup.plan, setup.target, setup.cfg, visibility_range_m=setup.visibility_range_m)
     fresh = PlannerState(stage, _Trace() if args.figure is not None else None)
     state, resumed = resume(store, fresh, node.log)

@@ -151,6 +151,7 @@ class Node:
         """
         if not (isinstance(history, int) and history >= 0):
             raise ConfigError(f"publisher history must be an integer >= 0, got {history!r}")
+        msg_type = self._bound(key, msg_type)
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         if history:
             zpub = zenoh.ext.declare_advanced_publisher(
@@ -161,8 +162,21 @@ class Node:
             zpub = self.session.declare_publisher(key, congestion_control=cc)
         return Publisher(self._track(zpub), key, msg_type, self._closing)
 
+    def _bound(self, key: str, msg_type: type[M] | None) -> type[M] | None:
+        """``msg_type``, checked against the type `common.keys.KEY_TYPES` binds to ``key`` (the bound
+        type when None); a mismatch is a ConfigError."""
+        bound = self.keys.type_of(key)
+        if msg_type is None:
+            return bound
+        if bound is not None and msg_type is not bound:
+            raise ConfigError(
+                f"{key} carries {bound.__name__}, not {msg_type.__name__} (common.keys.KEY_TYPES)"
+            )
+        return msg_type
+
     def _subscribe(self, key: str, msg_type: type[M], sink: Callable[[M], None], history: bool) -> None:
         """Add ``sink`` to the one zenoh subscriber of (key, type, history): one decode per sample."""
+        self._bound(key, msg_type)
         ident = (key, msg_type, history)
         with self._lock:
             fan = self._fanouts.get(ident)
@@ -256,6 +270,7 @@ class Node:
 
     def get(self, key: str, msg_type: type[M], timeout_s: float = 2.0) -> M | None:
         """Query ``key`` until a valid ``msg_type`` reply arrives or ``timeout_s`` passes."""
+        self._bound(key, msg_type)
         deadline = _deadline(timeout_s)
         while not self._closing.is_set():
             rem = _remaining(deadline)

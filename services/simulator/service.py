@@ -44,6 +44,7 @@ from services.service_base import (
     open_service_recording,
     positive_seconds,
     service_main,
+    state_config_from_args,
 )
 
 NAME = "simulator"
@@ -53,7 +54,7 @@ PLANNING_SIDE = ("perception", "planner", "follower")
 def configure(p: argparse.ArgumentParser) -> None:
     from pathlib import Path
 
-    from services.cli import add_mission_options
+    from services.mission_options import add_mission_options
 
     add_mission_options(p)
     p.add_argument(
@@ -114,8 +115,8 @@ class SimulatorState:
 
 
 def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
-    from services.cli import mission_config_from_args
     from services.mission_cmd import write_summary, write_trajectory
+    from services.mission_options import mission_config_from_args
     from services.output_files import check_writable
 
     keys = node.keys
@@ -125,7 +126,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     choice = choose_mission(args.state_dir, args.mission_id, resume=args.resume,
                             new_id=lambda: uuid.uuid4().hex[:12])
     mission_id = choice.mission_id
-    store = open_store(args, mission_id, NAME, setup)
+    store = open_store(state_config_from_args(args), mission_id, NAME, setup)
     if store is not None:
         node.log(f"{choice.why}; state in {args.state_dir / mission_id}")
     state, resumed = resume(store, SimulatorState(SimulationSide(setup)), node.log)
