@@ -4,9 +4,12 @@
   computed with the code *before* the issue-4 speed-ups (commit 3f3f551) and re-pinned where a change
   meant to move the robot (issue 16: standpoints that see their cells, eq. (5) at x_p, the
   noise threshold in m^2). Any other change that moves the robot by one bit fails here. The
-  trajectory is float64 (t, x, y, yaw), so the pins hold for the versions in constraints.txt on this
-  project's machine kind (x86-64 with AVX-512): another numpy build or CPU may round a
-  transcendental function differently.
+  trajectory is float64 (t, x, y, yaw); another CPU or numpy build may round a transcendental
+  function differently, so the bit-exact hash is checked on x86-64 (where the pins were made and
+  hold, with AVX2 and with AVX-512) and, on every CPU, the trajectory is compared against a stored
+  reference (every 10th step, tests/data/pinned_trajectories.json, made from the pinned runs) within
+  1 cm. Rounding before hashing would not do: a value next to a rounding boundary flips with the
+  last bit, and a mission amplifies a last-bit difference over its steps.
 - The shortcuts taken by `common.planning.fmm` and `common.planning.high_level` give exactly
   what the long way gives, on random inputs. The one approximation, the coarse corridor of fresh
   fronts on big windows (`MissionConfig.fmm_corridor`, off by default), is checked for closeness
@@ -16,7 +19,10 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import math
+import platform
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -54,14 +60,31 @@ PINNED = {
 }
 
 
+REFERENCE = json.loads((Path(__file__).parent / "data" / "pinned_trajectories.json").read_text())
+BIT_EXACT_HERE = platform.machine().lower() in ("x86_64", "amd64")  # where the hashes were made
+
+
 @pytest.mark.parametrize("name", sorted(PINNED))
 def test_pinned_mission_is_bit_identical(name):
     kw, fields, digest = PINNED[name]
     result = run_mission(MissionConfig(**kw))
+    traj = result.trajectory
+    assert traj.shape == (fields["steps"] + 1, 4)
+    ref = np.asarray(REFERENCE[name])
+    sampled = traj[::10]
+    assert sampled.shape == ref.shape
+    assert np.abs(sampled[:, 0] - ref[:, 0]).max() < 1e-5  # the same clock
+    assert np.abs(sampled[:, 1:3] - ref[:, 1:3]).max() < 0.01  # within 1 cm of the reference
+    yaw = np.angle(np.exp(1j * (sampled[:, 3] - ref[:, 3])))
+    assert np.abs(yaw).max() < 0.01
     got = {k: result.summary[k] for k in fields}
-    assert got == fields
-    assert result.trajectory.shape == (fields["steps"] + 1, 4)
-    assert hashlib.sha256(result.trajectory.tobytes()).hexdigest() == digest
+    assert got["steps"] == fields["steps"] and got["end_reason"] == fields["end_reason"]
+    if BIT_EXACT_HERE:
+        assert got == fields
+        assert hashlib.sha256(traj.tobytes()).hexdigest() == digest
+    else:
+        assert abs(got["monitored_ratio"] - fields["monitored_ratio"]) < 0.005
+        assert abs(got["path_length_m"] - fields["path_length_m"]) < 0.05
 
 
 def test_corridor_mission_keeps_the_pinned_summary_and_nearly_the_trajectory(monkeypatch):
