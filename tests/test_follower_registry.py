@@ -48,6 +48,12 @@ def test_register_a_follower():
         def reset(self):
             pass
 
+        def state(self):  # a follower's snapshot is its own plain data (FollowerStage)
+            return {}
+
+        def restore(self, state):
+            pass
+
     register_follower("stop_test", Stop)
     try:
         f = make_follower("stop_test", plan=tiny_plan(), robot=RobotConfig(), cfg=3)
@@ -65,3 +71,28 @@ def test_a_follower_name_registered_twice_is_refused():
         register_follower("paper", lambda plan, robot, cfg: None)
     assert FOLLOWERS["paper"] is before
     assert set(FOLLOWERS) == {"paper", "dwa"}  # importing `common.follower` registered both
+
+
+def test_a_follower_stage_snapshot_is_a_versioned_dict_of_plain_data():
+    """FollowerStage pickles `{"v": 1, ...}` with the follower's `state()`, not its private attributes,
+    and a restored stage gives the same commands."""
+    import pickle
+
+    from common import messages as m
+    from common.mission.follower_stage import FollowerStage
+
+    plan = tiny_plan()
+    stage = FollowerStage(plan, robot=RobotConfig(), follower="paper", dt_s=0.1)
+    path = m.Path(stamp_s=0.0, step=0, points_xy=np.array([[0.2, 0.2], [0.5, 0.2], [0.8, 0.5]]),
+                  replanned=True, planning_ms=0.0)
+    pose = m.Pose(stamp_s=0.0, step=0, x_m=0.2, y_m=0.2, yaw_rad=0.0, v_mps=0.0, w_rps=0.0)
+    points = m.ObstaclePoints(stamp_s=0.0, step=0, points_xy=np.zeros((0, 2)))
+    stage.update(pose, path, points)
+    state = stage.__getstate__()
+    assert state["v"] == 1 and state["follower"] == "paper"
+    assert set(state["follower_state"]) >= {"idx", "path"}
+    copy = pickle.loads(pickle.dumps(stage))
+    pose1 = m.Pose(stamp_s=0.1, step=1, x_m=0.25, y_m=0.21, yaw_rad=0.1, v_mps=0.2, w_rps=0.0)
+    assert copy.update(pose1, path, points) == stage.update(pose1, path, points)
+    with pytest.raises(ValueError, match="version"):
+        FollowerStage.__new__(FollowerStage).__setstate__({**state, "v": 0})

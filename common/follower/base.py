@@ -37,6 +37,15 @@ class Follower(Protocol):
         """Forget any state tied to the previous path (progress index, caches)."""
         ...
 
+    def state(self) -> dict:
+        """What the follower remembers between commands, as plain data (numpy arrays, numbers, None):
+        `restore` of it on a follower built alike continues exactly (snapshots, previews)."""
+        ...
+
+    def restore(self, state: dict) -> None:
+        """Back to a `state` of a follower built with the same plan, robot and config."""
+        ...
+
 
 FollowerFactory = Callable[..., Follower]  # factory(plan, robot, cfg_or_None) -> Follower
 

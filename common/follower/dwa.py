@@ -107,6 +107,14 @@ class DwaFollower:
         self._arc = np.zeros(0)
         self._idx = 0
 
+    def state(self) -> dict:
+        return {"path": self._path, "arc": self._arc, "idx": self._idx, "last_carrot_xy": self.last_carrot_xy,
+                "last_admissible": self.last_admissible}
+
+    def restore(self, state: dict) -> None:
+        self._path, self._arc, self._idx = state["path"], state["arc"], int(state["idx"])
+        self.last_carrot_xy, self.last_admissible = state["last_carrot_xy"], int(state["last_admissible"])
+
     # -- pieces (public for tests) -----------------------------------------------------------
     def window(self, v_r: float, w_r: float, dt_s: float) -> tuple[float, float, float, float]:
         """(v_lo, v_hi, w_lo, w_hi) of the dynamic window intersected with the robot's limits."""

@@ -78,6 +78,15 @@ class PaperFollower:
         self._arc_m = np.zeros(0)
         self._idx = 0
 
+    def state(self) -> dict:
+        return {"path": self._path, "path_dso": self._path_dso, "arc_m": self._arc_m, "idx": self._idx,
+                "last_destination_xy": self.last_destination_xy, "last_clearance": self.last_clearance}
+
+    def restore(self, state: dict) -> None:
+        self._path, self._path_dso, self._arc_m = state["path"], state["path_dso"], state["arc_m"]
+        self._idx = int(state["idx"])
+        self.last_destination_xy, self.last_clearance = state["last_destination_xy"], state["last_clearance"]
+
     # -- Alg. 4 -----------------------------------------------------------------------------------
     def _set_path(self, path: np.ndarray) -> None:
         self._path = path.copy()

@@ -10,12 +10,27 @@ from common.mission.convert import pose_of
 from common.offline.plan import OfflinePlan
 from common.robot import RobotConfig
 
+_STATE_VERSION = 1  # of `__getstate__`'s dict
+
 
 class FollowerStage:
     def __init__(self, plan: OfflinePlan, *, robot: RobotConfig, follower: str, dt_s: float) -> None:
+        self._plan, self._robot, self._name = plan, robot, follower
         self._follower = make_follower(follower, plan=plan, robot=robot)
         self._dt_s = dt_s
         self._path_xy = np.zeros((0, 2))
+
+    # -- snapshots (services/checkpoint.py): a versioned dict of plain data, the plan by reference --
+    def __getstate__(self) -> dict:
+        return {"v": _STATE_VERSION, "plan": self._plan, "robot": self._robot, "follower": self._name,
+                "dt_s": self._dt_s, "path_xy": self._path_xy, "follower_state": self._follower.state()}
+
+    def __setstate__(self, state: dict) -> None:
+        if state.get("v") != _STATE_VERSION:
+            raise ValueError(f"follower stage state of version {state.get('v')!r}, expected {_STATE_VERSION}")
+        self.__init__(state["plan"], robot=state["robot"], follower=state["follower"], dt_s=state["dt_s"])
+        self._path_xy = state["path_xy"]
+        self._follower.restore(state["follower_state"])
 
     def stop(self, pose_in: m.Pose) -> m.CmdVel:
         """Zero velocity (watchdog: the path or the pose is too old to follow)."""
@@ -36,17 +51,16 @@ class FollowerStage:
     def preview(self, pose_in: m.Pose, points: m.ObstaclePoints) -> tuple[m.CmdVel, tuple]:
         """The command `update` gives if the step's path does not change it; and the state before.
 
-        The follower's state moves on as in `update`; `undo` with the returned token goes back (the
-        followers only rebind their attributes, so a shallow copy of them is the whole state).
+        The follower's state moves on as in `update`; `undo` with the returned token goes back (its
+        `state`: the followers only rebind what it holds, never write into its arrays).
         """
-        token = (self._path_xy, dict(vars(self._follower)))
+        token = (self._path_xy, self._follower.state())
         return self._command(pose_in, points), token
 
     def undo(self, token: tuple) -> None:
         """Back to the state before the `preview` that returned ``token``."""
-        self._path_xy, attrs = token
-        vars(self._follower).clear()
-        vars(self._follower).update(attrs)
+        self._path_xy, state = token
+        self._follower.restore(state)
 
     def _command(self, pose_in: m.Pose, points: m.ObstaclePoints) -> m.CmdVel:
         v, w = self._follower.command(

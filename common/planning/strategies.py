@@ -18,6 +18,7 @@ from typing import Protocol
 
 import numpy as np
 
+from common.defaults import O_TH, SAFETY_FACTOR
 from common.errors import ConfigError
 from common.geometry import Pose2D
 from common.offline.plan import OfflinePlan
@@ -43,8 +44,8 @@ class WorldView:
 @dataclass(frozen=True)
 class StrategyConfig:
     visibility_range_m: float  # r_v, metres
-    safety_factor: float = 1.5  # safety distance in robot radii (Sec. 8.2.3)
-    o_th: float = 0.10  # occupancy threshold O_th as a fraction (MADP partition density), dimensionless
+    safety_factor: float = SAFETY_FACTOR  # safety distance in robot radii (Sec. 8.2.3)
+    o_th: float = O_TH  # occupancy threshold O_th as a fraction (MADP partition density), dimensionless
     madp_min_share: float = 0.25  # MADP: a partition with this share of an area's cells is dynamic, fraction
 
     def __post_init__(self) -> None:
@@ -72,6 +73,7 @@ class MadaStrategy:
         self._plan = plan
         self._vm_cfg = VelocityMapConfig(safety_factor=cfg.safety_factor, robot_radius_m=robot.radius_m)
         self._speeds = StaticSpeeds(plan)  # eq. (6)'s static parts, computed once
+        self._vm_memo: tuple | None = None  # (inputs key, the last velocity map)
         self._high = HighLevelPlanner(
             plan, HighLevelConfig(visibility_range_m=cfg.visibility_range_m, v_max_mps=robot.v_max_mps)
         )
@@ -79,14 +81,14 @@ class MadaStrategy:
     def __getstate__(self) -> dict:
         """Pickled without the last velocity map (a pure cache, see `velocity_map`)."""
         state = self.__dict__.copy()
-        state.pop("_vm_memo", None)
+        state["_vm_memo"] = None
         return state
 
     def velocity_map(self, view: WorldView) -> np.ndarray:
         # eq. (6) is a function of the areas and the obstacles only: while they are the same (nobody
         # in sight moved), the last map is returned again (as a fresh copy)
         key = _velocity_inputs_key(view)
-        memo = getattr(self, "_vm_memo", None)  # absent in strategies pickled before it existed
+        memo = self._vm_memo
         if memo is not None and memo[0] == key:
             return memo[1].copy()
         speed = velocity_map(
