@@ -4,10 +4,13 @@
   computed with the code *before* the issue-4 speed-ups (commit 3f3f551) and re-pinned where a change
   meant to move the robot (issue 16: standpoints that see their cells, eq. (5) at x_p, the
   noise threshold in m^2). Any other change that moves the robot by one bit fails here. The
-  trajectory is float64 (t, x, y, yaw), so the pins hold for the versions in constraints.txt on this
-  project's machine kind (x86-64 with AVX-512): another numpy build or CPU may round a
-  transcendental function differently.
-- The shortcuts taken by `common.planning.fmm_path` and `common.planning.high_level` give exactly
+  trajectory is float64 (t, x, y, yaw); another CPU or numpy build may round a transcendental
+  function differently, so the bit-exact hash is checked on x86-64 (where the pins were made and
+  hold, with AVX2 and with AVX-512) and, on every CPU, the trajectory is compared against a stored
+  reference (every 10th step, tests/data/pinned_trajectories.json, made from the pinned runs) within
+  1 cm. Rounding before hashing would not do: a value next to a rounding boundary flips with the
+  last bit, and a mission amplifies a last-bit difference over its steps.
+- The shortcuts taken by `common.planning.fmm` and `common.planning.high_level` give exactly
   what the long way gives, on random inputs. The one approximation, the coarse corridor of fresh
   fronts on big windows (`MissionConfig.fmm_corridor`, off by default), is checked for closeness
   against the large pin (its own tests: tests/test_fmm_corridor.py).
@@ -16,7 +19,10 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import math
+import platform
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,8 +32,13 @@ from common.errors import PlanningError
 from common.grid import GridMap
 from common.mission.config import MissionConfig
 from common.mission.runner import run_mission
-from common.planning import fmm_path
-from common.planning.fmm_path import _exhausted, _Front, _reuse_bound, _start_cut_off, plan_path, travel_time
+from common.planning.fmm import corridor as fmm_corridor
+from common.planning.fmm import plan as fmm_plan
+from common.planning.fmm import plan_path, travel_time
+from common.planning.fmm.front_cache import Front as _Front
+from common.planning.fmm.front_cache import reuse_bound as _reuse_bound
+from common.planning.fmm.window import exhausted as _exhausted
+from common.planning.fmm.window import start_cut_off as _start_cut_off
 
 # name -> (mission, pinned summary fields, SHA-256 of trajectory.tobytes()), from the original code
 PINNED = {
@@ -49,36 +60,49 @@ PINNED = {
 }
 
 
+REFERENCE = json.loads((Path(__file__).parent / "data" / "pinned_trajectories.json").read_text())
+BIT_EXACT_HERE = platform.machine().lower() in ("x86_64", "amd64")  # where the hashes were made
+
+
 @pytest.mark.parametrize("name", sorted(PINNED))
 def test_pinned_mission_is_bit_identical(name):
     kw, fields, digest = PINNED[name]
     result = run_mission(MissionConfig(**kw))
+    traj = result.trajectory
+    assert traj.shape == (fields["steps"] + 1, 4)
+    ref = np.asarray(REFERENCE[name])
+    sampled = traj[::10]
+    assert sampled.shape == ref.shape
+    assert np.abs(sampled[:, 0] - ref[:, 0]).max() < 1e-5  # the same clock
+    assert np.abs(sampled[:, 1:3] - ref[:, 1:3]).max() < 0.01  # within 1 cm of the reference
+    yaw = np.angle(np.exp(1j * (sampled[:, 3] - ref[:, 3])))
+    assert np.abs(yaw).max() < 0.01
     got = {k: result.summary[k] for k in fields}
-    assert got == fields
-    assert result.trajectory.shape == (fields["steps"] + 1, 4)
-    assert hashlib.sha256(result.trajectory.tobytes()).hexdigest() == digest
+    assert got["steps"] == fields["steps"] and got["end_reason"] == fields["end_reason"]
+    if BIT_EXACT_HERE:
+        assert got == fields
+        assert hashlib.sha256(traj.tobytes()).hexdigest() == digest
+    else:
+        assert abs(got["monitored_ratio"] - fields["monitored_ratio"]) < 0.005
+        assert abs(got["path_length_m"] - fields["path_length_m"]) < 0.05
 
 
-def test_corridor_mission_keeps_the_pinned_summary_and_nearly_the_trajectory():
-    """The coarse corridor (`fmm_path.corridor_mask`, `--fmm-corridor`) is the one speed-up that may move
+def test_corridor_mission_keeps_the_pinned_summary_and_nearly_the_trajectory(monkeypatch):
+    """The coarse corridor (`fmm.corridor.corridor_mask`, `--fmm-corridor`) is the one speed-up that may move
     the robot: on the pinned `large` mission it keeps the summary and stays within 5 cm of the exact
     trajectory (the exact one is pinned above)."""
     kw, fields, _ = PINNED["large_seed1_40s"]
     exact = run_mission(MissionConfig(**kw))
-    fmm_path._LAST_FRONT.clear()
     used = []
-    real = fmm_path._corridor_plan
+    real = fmm_corridor.corridor_plan
 
     def counting(*a, **k):
         out = real(*a, **k)
         used.append(out is not None)
         return out
 
-    fmm_path._corridor_plan = counting
-    try:
-        approx = run_mission(MissionConfig(**{**kw, "fmm_corridor": True}))
-    finally:
-        fmm_path._corridor_plan = real
+    monkeypatch.setattr(fmm_plan, "corridor_plan", counting)
+    approx = run_mission(MissionConfig(**{**kw, "fmm_corridor": True}))
     assert any(used)  # the corridor did plan in this mission
     got = {k: approx.summary[k] for k in fields}
     assert got == {k: exact.summary[k] for k in fields} == fields
@@ -169,16 +193,14 @@ def test_start_cut_off_only_when_the_window_plan_fails():
         if F[start] <= 0:
             continue
         start_xy = grid.points_from_cells(np.array([start]))[0] + rng.uniform(-0.02, 0.02, 2)
-        cut = _start_cut_off(F, np.array(goal), start_xy, grid=grid, or_=0, oc=0)
+        cut = _start_cut_off(F, np.array(goal), start_xy, grid=grid, row0=0, col0=0)
         outcomes[cut] += 1
-        fmm_path._LAST_FRONT.clear()
         goal_xy = grid.points_from_cells(np.array([goal]))[0]
         if cut:
             with pytest.raises(PlanningError):
                 plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy)
         else:
             plan_path(F, grid=grid, goal_xy=goal_xy, start_xy=start_xy)  # does not raise
-    fmm_path._LAST_FRONT.clear()
     assert outcomes[True] and outcomes[False]
 
 

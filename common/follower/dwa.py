@@ -37,6 +37,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from common.errors import ConfigError
+from common.follower.base import FOLLOWERS
 from common.follower.wall_distance import wall_distance_m
 from common.geometry import Pose2D, wrap_angle_rad
 from common.robot import RobotConfig
@@ -87,6 +88,7 @@ class DwaConfig:
             raise ConfigError(f"dwa.step_s ({self.step_s}) must not exceed dwa.horizon_s ({self.horizon_s})")
 
 
+@FOLLOWERS.register("dwa")  # Dynamic Window Approach (Sec. 8.3.2, 8.4)
 class DwaFollower:
     """DWA on the FMM path. ``plan`` needs ``grid`` and ``d_so_m`` (an ``OfflinePlan``)."""
 
@@ -105,6 +107,14 @@ class DwaFollower:
         self._path: np.ndarray | None = None
         self._arc = np.zeros(0)
         self._idx = 0
+
+    def state(self) -> dict:
+        return {"path": self._path, "arc": self._arc, "idx": self._idx, "last_carrot_xy": self.last_carrot_xy,
+                "last_admissible": self.last_admissible}
+
+    def restore(self, state: dict) -> None:
+        self._path, self._arc, self._idx = state["path"], state["arc"], int(state["idx"])
+        self.last_carrot_xy, self.last_admissible = state["last_carrot_xy"], int(state["last_admissible"])
 
     # -- pieces (public for tests) -----------------------------------------------------------
     def window(self, v_r: float, w_r: float, dt_s: float) -> tuple[float, float, float, float]:

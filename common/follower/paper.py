@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from common.errors import ConfigError
+from common.follower.base import FOLLOWERS
 from common.geometry import Pose2D, wrap_angle_rad
 from common.robot import RobotConfig
 
@@ -85,6 +86,17 @@ class PaperFollower:
         self._path_dso_speed = self._path_dso
         self._arc_m = np.zeros(0)
         self._idx = 0
+
+    def state(self) -> dict:
+        return {"path": self._path, "path_dso": self._path_dso, "path_dso_speed": self._path_dso_speed,
+                "arc_m": self._arc_m, "idx": self._idx,
+                "last_destination_xy": self.last_destination_xy, "last_clearance": self.last_clearance}
+
+    def restore(self, state: dict) -> None:
+        self._path, self._path_dso, self._arc_m = state["path"], state["path_dso"], state["arc_m"]
+        self._path_dso_speed = state["path_dso_speed"]
+        self._idx = int(state["idx"])
+        self.last_destination_xy, self.last_clearance = state["last_destination_xy"], state["last_clearance"]
 
     # -- Alg. 4 -----------------------------------------------------------------------------------
     def _set_path(self, path: np.ndarray) -> None:
@@ -196,3 +208,11 @@ class PaperFollower:
         v_star = min(max(v, v_lo), v_hi)
         v_star = max(0.0, min(v_star, rb.v_max_mps))
         return v_star, w_star
+
+
+@FOLLOWERS.register("paper")
+def make_paper_follower(
+    plan: Any, robot: RobotConfig, cfg: PaperFollowerConfig | None = None
+) -> PaperFollower:
+    """Alg. 4-5 with ``cfg`` (None: the defaults)."""
+    return PaperFollower(plan, robot, cfg if cfg is not None else PaperFollowerConfig())

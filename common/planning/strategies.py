@@ -11,7 +11,6 @@ descent on that F (Sec. 7.2.2), and the follower is chosen separately.
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,12 +18,14 @@ from typing import Protocol
 
 import numpy as np
 
+from common.defaults import O_TH, SAFETY_FACTOR
 from common.errors import ConfigError
 from common.geometry import Pose2D
 from common.offline.plan import OfflinePlan
 from common.planning.goals import GoalDecision, HighLevelConfig
 from common.planning.high_level import HighLevelPlanner
-from common.planning.velocity_map import VelocityMapConfig, velocity_map
+from common.planning.velocity_map import StaticSpeeds, VelocityMapConfig, velocity_map
+from common.registry import Registry
 from common.robot import RobotConfig
 
 
@@ -44,8 +45,8 @@ class WorldView:
 @dataclass(frozen=True)
 class StrategyConfig:
     visibility_range_m: float  # r_v, metres
-    safety_factor: float = 1.5  # safety distance in robot radii (Sec. 8.2.3)
-    o_th: float = 0.10  # occupancy threshold O_th as a fraction (MADP partition density), dimensionless
+    safety_factor: float = SAFETY_FACTOR  # safety distance in robot radii (Sec. 8.2.3)
+    o_th: float = O_TH  # occupancy threshold O_th as a fraction (MADP partition density), dimensionless
     madp_min_share: float = 0.25  # MADP: a partition with this share of an area's cells is dynamic, fraction
 
     def __post_init__(self) -> None:
@@ -76,6 +77,8 @@ class MadaStrategy:
     def __init__(self, plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> None:
         self._plan = plan
         self._vm_cfg = VelocityMapConfig(safety_factor=cfg.safety_factor, robot_radius_m=robot.radius_m)
+        self._speeds = StaticSpeeds(plan)  # eq. (6)'s static parts, computed once
+        self._vm_memo: tuple | None = None  # (inputs key, the last velocity map)
         self._high = HighLevelPlanner(
             plan, HighLevelConfig(visibility_range_m=cfg.visibility_range_m, v_max_mps=robot.v_max_mps)
         )
@@ -83,14 +86,14 @@ class MadaStrategy:
     def __getstate__(self) -> dict:
         """Pickled without the last velocity map (a pure cache, see `velocity_map`)."""
         state = self.__dict__.copy()
-        state.pop("_vm_memo", None)
+        state["_vm_memo"] = None
         return state
 
     def velocity_map(self, view: WorldView) -> np.ndarray:
         # eq. (6) is a function of the areas and the obstacles only: while they are the same (nobody
         # in sight moved), the last map is returned again (as a fresh copy)
         key = _velocity_inputs_key(view)
-        memo = getattr(self, "_vm_memo", None)  # absent in strategies pickled before it existed
+        memo = self._vm_memo
         if memo is not None and memo[0] == key:
             return memo[1].copy()
         speed = velocity_map(
@@ -99,6 +102,7 @@ class MadaStrategy:
             obstacles_xy=view.obstacles_xy,
             obstacle_radii_m=view.obstacle_radii_m,
             cfg=self._vm_cfg,
+            speeds=self._speeds,
         )
         self._vm_memo = (key, speed.copy())
         return speed
@@ -137,36 +141,13 @@ def _velocity_inputs_key(view: WorldView) -> tuple:
     return (_array_key(view.obstacles_xy), _array_key(view.obstacle_radii_m), areas)
 
 
-StrategyFactory = Callable[..., Strategy]
-
-
-def _lazy(module: str, class_name: str) -> StrategyFactory:
-    """A factory importing ``module`` on first use (those modules import this one)."""
-
-    def make(plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
-        cls = getattr(importlib.import_module(module), class_name)
-        return cls(plan, robot=robot, cfg=cfg)
-
-    make.__name__ = f"make_{class_name}"
-    return make
-
-
-STRATEGIES: dict[str, StrategyFactory] = {
-    "mada": MadaStrategy,
-    "greedy": _lazy("common.planning.baselines", "GreedyStrategy"),
-    "madp": _lazy("common.planning.baselines", "MadpStrategy"),
-    "m-sfmm": _lazy("common.planning.social", "MSfmmStrategy"),  # Sec. 8.4.2
-    "mada-sfmm": _lazy("common.planning.social", "MadaSfmmStrategy"),  # Sec. 8.4.2
-    "cbdb": _lazy("common.planning.cbdb", "CbdbStrategy"),  # Sec. 8.4.1
-    "dd": _lazy("common.planning.dijkstra", "DdStrategy"),  # Sec. 8.3.2 Dijkstra + DWA
-}
+StrategyFactory = Callable[..., Strategy]  # factory(plan, *, robot, cfg) -> Strategy
+# filled by the strategy modules (``@STRATEGIES.register(name)``); importing `common.planning` imports
+# them all (its __init__), so the registry is complete wherever it is read
+STRATEGIES: Registry[StrategyFactory] = Registry("strategy")
+STRATEGIES.register("mada")(MadaStrategy)
 
 
 def make_strategy(name: str, plan: OfflinePlan, *, robot: RobotConfig, cfg: StrategyConfig) -> Strategy:
     """Build the strategy registered under ``name``; an unknown name is a ConfigError."""
-    try:
-        factory = STRATEGIES[name]
-    except KeyError:
-        choices = ", ".join(sorted(STRATEGIES))
-        raise ConfigError(f"unknown strategy {name!r}; choose one of: {choices}") from None
-    return factory(plan, robot=robot, cfg=cfg)
+    return STRATEGIES.get_factory(name)(plan, robot=robot, cfg=cfg)
