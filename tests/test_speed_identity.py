@@ -3,7 +3,8 @@
 - Pinned missions: the summaries and a SHA-256 of the trajectory of three short in-process missions,
   computed with the code *before* the issue-4 speed-ups (commit 3f3f551) and re-pinned where a change
   meant to move the robot (issue 16: standpoints that see their cells, eq. (5) at x_p, the
-  noise threshold in m^2). Any other change that moves the robot by one bit fails here. The
+  noise threshold in m^2; then the tour over the partitions, deciding when a goal is due, the wall
+  clearance saturation; issue 19: the safety layer on by default). Any other change that moves the robot by one bit fails here. The
   trajectory is float64 (t, x, y, yaw); another CPU or numpy build may round a transcendental
   function differently, so the bit-exact hash is checked on x86-64 (where the pins were made and
   hold, with AVX2 and with AVX-512) and, on every CPU, the trajectory is compared against a stored
@@ -44,18 +45,18 @@ from common.planning.fmm.window import start_cut_off as _start_cut_off
 PINNED = {
     "small_seed0_60s": (
         dict(map="small", obstacles=25, seed=0, max_time_s=60.0),
-        dict(monitored_ratio=0.251489, path_length_m=15.145, steps=600, end_reason="timeout"),
-        "ca1e2419a3dad77eca6b9a6de9c798a907da52d4ca0eba1537b6546d39d30f5c",
+        dict(monitored_ratio=0.286068, path_length_m=23.2182, steps=600, end_reason="timeout"),
+        "987fbc5864badc209ff137a8424acbd2b53630f4ea5a720fd77720dae1e24c6e",
     ),
     "small_seed1_60s": (
         dict(map="small", obstacles=25, seed=1, max_time_s=60.0),
-        dict(monitored_ratio=0.252096, path_length_m=15.2592, steps=600, end_reason="timeout"),
-        "e9245d7abcaa8c3f84df370706d60b4705b5c24306ca901e1dd22d79d46369da",
+        dict(monitored_ratio=0.179137, path_length_m=22.2701, steps=600, end_reason="timeout"),
+        "c99975f49526a3d6ece6e6d1914974324b01a2f59fdfc7183f67562082ccf2ad",
     ),
     "large_seed1_40s": (  # the exact planner: the corridor is the one approximation (test below)
         dict(map="large", seed=1, max_time_s=40.0),
-        dict(monitored_ratio=0.199534, path_length_m=14.0529, steps=400, end_reason="timeout"),
-        "907fc0d6c24d56a6068e27e35c7666d82e69ecbc12c8b6d86af59bffd99a440b",
+        dict(monitored_ratio=0.199465, path_length_m=15.2284, steps=400, end_reason="timeout"),
+        "77737e4140ae30b25e3a813853fbc35d985d41c7af58279b39842b3a89234986",
     ),
 }
 
