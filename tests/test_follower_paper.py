@@ -209,3 +209,33 @@ def test_commands_respect_the_kinodynamic_limits(x, y, yaw, corners, obstacles, 
         assert v_r - v <= robot.brake_mps2 * dt + 1e-9
         assert abs(w - w_r) <= robot.alpha_rps2 * dt + 1e-9
         assert 0.0 <= f.last_clearance <= 1.0
+
+
+def test_full_speed_beside_a_wall_at_the_wall_saturation_while_people_still_slow_it():
+    # a 4 m hall (x < 4 m) opening into a 1.4 m corridor; the path runs along the middle (y = 2 m)
+    free = np.zeros((42, 80), dtype=bool)
+    free[1:41, 1:40] = True  # the hall
+    free[14:28, 40:79] = True  # the corridor, 0.7 m from the path to either wall
+    plan = make_plan(free)
+    path = polyline((1.0, 2.05), (7.5, 2.05))
+    kw = dict(pose=Pose2D(5.0, 2.05, 0.0), velocity=(0.5, 0.0), path_xy=path, dt_s=0.1)
+    alike = PaperFollower(plan, ROBOT, PaperFollowerConfig(wall_saturation_m=None))
+    walls = PaperFollower(plan, ROBOT, PaperFollowerConfig(wall_saturation_m=0.6))
+    none = np.zeros((0, 2))
+    for f in (alike, walls):  # progress along the path is monotonic, within a 2 m window: walk in
+        for x in (2.5, 4.0):
+            f.command(obstacle_points_xy=none, **{**kw, "pose": Pose2D(x, 2.05, 0.0)})
+    alike.command(obstacle_points_xy=none, **kw)
+    walls.command(obstacle_points_xy=none, **kw)
+    assert alike.last_clearance == pytest.approx(0.7, abs=0.06)  # 0.7 m of the 1 m saturation
+    assert walls.last_clearance == pytest.approx(1.0)  # 0.7 m of wall is more than 0.6 m: full speed
+    # a person 0.4 m from the way ahead slows both alike: people are not scaled
+    person = np.array([[5.6, 2.45]])
+    alike.command(obstacle_points_xy=person, **kw)
+    walls.command(obstacle_points_xy=person, **kw)
+    assert walls.last_clearance < 0.6
+    assert walls.last_clearance == pytest.approx(alike.last_clearance, abs=0.05)
+    # the paper's formula (no saturation) ignores the wall saturation: finite, in [0, 1]
+    paper = PaperFollower(plan, ROBOT, PaperFollowerConfig(clearance_saturation_m=math.inf))
+    paper.command(obstacle_points_xy=none, **kw)
+    assert 0.0 <= paper.last_clearance <= 1.0

@@ -66,7 +66,9 @@ class PaperFollower:
         # d_so scaled so that a wall ``wall_saturation_m`` away reads as ``clearance_saturation_m``:
         # full speed at that wall clearance, while people still slow the robot from the saturation
         wall = cfg.clearance_saturation_m if cfg.wall_saturation_m is None else cfg.wall_saturation_m
-        scale = 1.0 if wall == cfg.clearance_saturation_m else cfg.clearance_saturation_m / wall
+        # (with no saturation, the paper's formula, walls and people are alike: nothing to scale)
+        same = wall == cfg.clearance_saturation_m or not math.isfinite(cfg.clearance_saturation_m)
+        scale = 1.0 if same else cfg.clearance_saturation_m / wall
         self._d_so = np.asarray(plan.d_so_m, dtype=np.float64)
         self._d_so_speed = self._d_so * scale if scale != 1.0 else self._d_so
         self._robot = robot
