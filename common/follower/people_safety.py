@@ -182,10 +182,8 @@ class SafetyLayer:
         wall_floor = min(c.wall_margin_m, wall_now) - 1e-9
         obs_now = math.inf if tree is None else float(tree.query(here)[0][0]) - R
         obs_floor = min(c.obstacle_margin_m, obs_now) - 1e-9
-        ok = np.ones(n, dtype=bool)
-        frozen = np.zeros(n, dtype=bool)
         out = np.zeros((n, self._n_steps, 2))
-        for k in range(self._n_steps):
+        for k in range(self._n_steps):  # the dynamics: cheap, sequential in time
             v = np.clip(targets[:, 0], v - rb.brake_mps2 * dt, v + rb.accel_mps2 * dt)
             v = np.clip(v, 0.0, rb.v_max_mps)
             w = np.clip(targets[:, 1], w - rb.alpha_rps2 * dt, w + rb.alpha_rps2 * dt)
@@ -193,20 +191,24 @@ class SafetyLayer:
             th1 = th + w * dt
             small = np.abs(w) < 1e-9
             w_safe = np.where(small, 1.0, w)
-            nx = np.where(small, x + v * dt * np.cos(th), x + v / w_safe * (np.sin(th1) - np.sin(th)))
-            ny = np.where(small, y + v * dt * np.sin(th), y - v / w_safe * (np.cos(th1) - np.cos(th)))
-            pts = np.stack([nx, ny], axis=1)
-            bad = wall_distance_m(self._grid, self._d_so, pts) - R < wall_floor
-            if tree is not None:
-                bad |= tree.query(pts)[0] - R < obs_floor
-            if k < self._n_static:
-                ok &= ~bad
-            frozen |= bad
-            x = np.where(frozen, x, nx)
-            y = np.where(frozen, y, ny)
-            th = np.where(frozen, th, th1)
-            v = np.where(frozen, 0.0, v)
+            x = np.where(small, x + v * dt * np.cos(th), x + v / w_safe * (np.sin(th1) - np.sin(th)))
+            y = np.where(small, y + v * dt * np.sin(th), y - v / w_safe * (np.cos(th1) - np.cos(th)))
+            th = th1
             out[:, k, 0], out[:, k, 1] = x, y
+        flat = out.reshape(-1, 2)  # the static checks: one batch
+        bad = wall_distance_m(self._grid, self._d_so, flat) - R < wall_floor
+        if tree is not None:
+            bad |= tree.query(flat)[0] - R < obs_floor
+        bad = bad.reshape(n, self._n_steps)
+        ok = ~bad[:, : self._n_static].any(axis=1)
+        hit = bad.any(axis=1)
+        if hit.any():  # the robot stops where it would touch: the rest of the rollout stays there
+            first = np.argmax(bad, axis=1)
+            steps = np.arange(self._n_steps)[None, :]
+            keep = np.concatenate([here.repeat(n, axis=0)[:, None, :], out], axis=1)  # [n, T + 1, 2]
+            last_good = keep[np.arange(n), first]  # the position before the first bad step
+            stay = hit[:, None] & (steps >= first[:, None])
+            out = np.where(stay[..., None], last_good[:, None, :], out)
         return out, ok
 
     def clearance_m(
