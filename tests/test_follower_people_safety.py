@@ -141,3 +141,28 @@ def test_commands_stay_within_the_limits(x, y, yaw, v, w, px, py, pvx, pvy):
     assert 0.0 <= cv <= ROBOT.v_max_mps and abs(cw) <= ROBOT.w_max_rps
     assert v - ROBOT.brake_mps2 * DT - 1e-9 <= cv <= v + ROBOT.accel_mps2 * DT + 1e-9
     assert abs(cw - w) <= ROBOT.alpha_rps2 * DT + 1e-9
+
+
+@pytest.mark.parametrize("follower", ["paper", "dwa"])
+def test_the_stage_puts_the_layer_after_either_follower(follower):
+    """FollowerStage with the layer: a robot standing at its path's end (the follower brakes) and a
+    person walking at it from 0.8 m: the command moves it; without the layer (or without the
+    tracks) it stays."""
+    from common import messages as m
+    from common.mission.follower_stage import FollowerStage
+
+    plan = room()
+    plan.cspace_free = plan.d_so_m >= ROBOT.radius_m
+    pose = m.Pose(stamp_s=0.0, step=0, x_m=6.0, y_m=3.0, yaw_rad=0.0, v_mps=0.0, w_rps=0.0)
+    path = m.Path(stamp_s=0.0, step=0, points_xy=np.array([[6.0, 3.0]]), replanned=True, planning_ms=0.0)
+    rect = np.array([6.8, 3.0, math.pi, *PERSON])
+    points = m.ObstaclePoints(stamp_s=0.0, step=0, points_xy=rect_points(rect))
+    people = m.Obstacles(stamp_s=0.0, step=0, track_ids=np.array([0]), positions_xy=np.array([[6.8, 3.0]]),
+                         velocities_xy=np.array([[-0.3, 0.0]]), radii_m=np.array([0.25]),
+                         visible=np.array([True]), alive=np.array([True]), points_xy=points.points_xy)
+    moved = []
+    for layer, tracks in ((False, people), (True, None), (True, people)):
+        stage = FollowerStage(plan, robot=ROBOT, follower=follower, dt_s=DT, safety_layer=layer)
+        cmd = stage.update(pose, path, points, tracks)
+        moved.append(cmd.v_mps != 0.0 or cmd.w_rps != 0.0)
+    assert moved == [False, False, True]
