@@ -59,13 +59,15 @@ def recording() -> Recording:
     side = SimulationSide(setup)
     per = PerceptionStage(setup.plan, setup.target, setup.perception_config())
     pl = PlannerStage(setup.plan, setup.target, cfg, visibility_range_m=setup.visibility_range_m)
-    fo = FollowerStage(setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s)
+    fo = FollowerStage(
+        setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s, safety_layer=cfg.safety_layer
+    )
     steps = []
     for _ in range(STEPS):
         s = side.sense()
         p = per.update(s.scan)
         q = pl.update(s.pose, p.obstacles, p.areas, p.observed)
-        c = fo.update(s.pose, q.path, p.points)
+        c = fo.update(s.pose, q.path, p.points, p.obstacles)
         steps.append(
             Step(s.pose, s.scan, p.obstacles, p.points, p.areas, p.observed, q.goal, q.path, q.status, c)
         )
@@ -213,7 +215,7 @@ def test_follower_service_matches_the_stage(recording):
         proc = h.spawn("follower")
         got = _exchange(
             h,
-            {"pose": m.Pose, "path": m.Path, "obstacle_points": m.ObstaclePoints},
+            {"pose": m.Pose, "path": m.Path, "obstacle_points": m.ObstaclePoints, "obstacles": m.Obstacles},
             {"cmd_vel": m.CmdVel},
             _rename(recording.steps),
         )
@@ -232,7 +234,8 @@ def test_follower_previews_the_command_before_the_path(recording):
     with Harness(recording, "t-follower-preview") as h:
         proc = h.spawn("follower")
         early = {key: h.node.publisher(getattr(h.keys, key), msg_type=t)
-                 for key, t in (("pose", m.Pose), ("obstacle_points", m.ObstaclePoints))}
+                 for key, t in (("pose", m.Pose), ("obstacle_points", m.ObstaclePoints),
+                                ("obstacles", m.Obstacles))}
         pub_path = h.node.publisher(h.keys.path, msg_type=m.Path)
         previews = h.node.queue(h.keys.cmd_preview, m.CmdVel, maxlen=512)
         cmds = h.node.queue(h.keys.cmd_vel, m.CmdVel, maxlen=512)

@@ -4,7 +4,8 @@
   computed with the code *before* the issue-4 speed-ups (commit 3f3f551) and re-pinned where a change
   meant to move the robot (issue 16: standpoints that see their cells, eq. (5) at x_p, the
   noise threshold in m^2; then the tour over the partitions, deciding when a goal is due, the wall
-  clearance saturation; issue 19: the safety layer on by default). Any other change that moves the robot by one bit fails here. The
+  clearance saturation; issue 19: the safety layer on by default). Any other change that moves
+  the robot by one bit fails here. The
   trajectory is float64 (t, x, y, yaw); another CPU or numpy build may round a transcendental
   function differently, so the bit-exact hash is checked on x86-64 (where the pins were made and
   hold, with AVX2 and with AVX-512) and, on every CPU, the trajectory is compared against a stored

@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.errors import ConfigError
-from common.experiments.grid import Experiment, expand_runs, load_experiment, parse_experiment
+from common.experiments.grid import PLOT_METRICS, Experiment, expand_runs, load_experiment, parse_experiment
 from common.experiments.results import (
     collect_groups,
     evaluate_finding,
@@ -300,7 +300,7 @@ def test_sweep_figure_speaks_words_names_every_mark_and_marks_collisions() -> No
         assert any(t.startswith("cross: a mission that") for t in legend)
         assert {"line: median", "triangle: mean"} <= set(legend)
         axes = fig.axes
-        assert [ax.get_title() for ax in axes] == [title for title, _ in PANELS.values()]
+        assert [ax.get_title() for ax in axes] == [PANELS[m][0] for m in PLOT_METRICS]
         assert all(ax.get_ylabel().endswith(("(%)", "(m)", "(s)", "(ms)")) for ax in axes)
         ticks = [t.get_text() for t in axes[0].get_xticklabels()]
         assert ticks == ["non-dense", "dense"] and axes[0].get_xlabel() == "People"
