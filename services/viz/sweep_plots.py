@@ -64,9 +64,9 @@ PANELS = {
     "path_length_m": ("Path length", "distance travelled (m)"),
     "mission_time_s": ("Mission time", "simulated time (s)"),
     "planning_ms.p95": ("Planning time per replan", "95th percentile (ms)"),
-    "time_personal_space_s": ("A person in the robot's personal space (0.45-1.2 m)", "time (s)"),
-    "time_intimate_space_s": ("A person in the robot's intimate space (< 0.45 m)", "time (s)"),
-    "min_ttc_s": ("Closest call: minimum time to collision", "time (s)"),
+    "time_personal_space_s": ("Person in personal space", "time at 0.45-1.2 m (s)"),
+    "time_intimate_space_s": ("Person in intimate space", "time below 0.45 m (s)"),
+    "min_ttc_s": ("Closest call", "minimum time to collision (s)"),
 }
 
 
