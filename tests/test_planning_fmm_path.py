@@ -242,3 +242,13 @@ def test_descend_path_plain_api_and_rotated_grid():
     assert tuple(end_rc) == (15, 25)
     tv = np.array([T[r, c] for r, c in grid.cells_from_points(pts)])
     assert np.all(np.diff(tv) <= 1e-9)  # T never increases along the path (cell-wise)
+
+
+def test_a_goal_walled_in_by_zero_speed_cells_is_unreachable_not_a_crash():
+    # a passable goal cell whose four neighbours are impassable (a person's inflated disc all round
+    # it): scikit-fmm finds no front to march ("no zero contour"); the planner must hear "unreachable"
+    speed = np.ones((20, 20))
+    speed[8:13, 8:13] = 0.0
+    speed[10, 10] = 1.0  # the goal, alone inside the ring
+    with pytest.raises(GoalUnreachable):
+        travel_time(speed, (10, 10), resolution_m=0.05)

@@ -38,6 +38,7 @@ def travel_time(
     farther cells are masked; 0 = the whole map. ``order`` is the FMM order: 2 (default) keeps
     straight paths within ~0.3 cell of the line, 1 drifts ~0.7 cell on diagonals; their run times on
     a 1000x750 map are about the same. Source cells with zero speed are dropped; if none is left,
+    or the ones left are walled in by zero-speed cells (a person's inflated disc around the goal),
     GoalUnreachable.
     """
     F = np.asarray(speed, dtype=np.float64)
@@ -56,8 +57,13 @@ def travel_time(
     phi[src[:, 0], src[:, 1]] = -1.0 if source_at == "edge" else 0.0
     blocked = ~(F > 0)
     phi = np.ma.MaskedArray(phi, mask=blocked)
-    T = skfmm.travel_time(phi, np.where(blocked, 1.0, F), dx=float(resolution_m), order=order,
-                          narrow=float(narrow))
+    try:
+        T = skfmm.travel_time(phi, np.where(blocked, 1.0, F), dx=float(resolution_m), order=order,
+                              narrow=float(narrow))
+    except ValueError as exc:  # every source walled in by zero-speed cells: no front to march
+        if "zero contour" not in str(exc):
+            raise
+        raise GoalUnreachable("the goal cell is passable but enclosed by impassable cells") from None
     T = np.ma.MaskedArray(T, copy=False)
     T.mask = np.ma.getmaskarray(T) | blocked
     return T
