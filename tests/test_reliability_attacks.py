@@ -141,7 +141,12 @@ def test_stale_and_future_scans_do_not_stop_a_real_time_mission(tmp_path):
         k = stack.wait_step(15)
         for i in range(5):  # row 3: an older stamp than the scans perception has processed
             pub.put(_scan(k, 0.1 * i))
-        pub.put(_scan(k, 1e6))  # and one far in the future, which must not hold it back
+        # and one far in the future, which must not hold it back; real-time perception reads the
+        # latest scan only, so a forged one can be superseded by the simulator's next before it is
+        # read (more often on a loaded machine): it is sent on five steps
+        for j in range(5):
+            pub.put(_scan(k, 1e6))
+            stack.wait_step(k + 2 * (j + 1))
         stack.wait_step(k + 20)
         for i in range(5):
             pub.put(_scan(k, 0.1 * i))
