@@ -166,3 +166,28 @@ def test_the_stage_puts_the_layer_after_either_follower(follower):
         cmd = stage.update(pose, path, points, tracks)
         moved.append(cmd.v_mps != 0.0 or cmd.w_rps != 0.0)
     assert moved == [False, False, True]
+
+
+def test_with_a_person_near_the_followers_own_command_into_a_wall_is_replaced():
+    # an evasion can leave the robot off its path beside a wall; the follower then heads for its path
+    # across the wall's corner. With a person near, the layer vets the follower's command too.
+    plan = room(wall_row=2)  # the wall's edge at y = 0.3 m
+    layer = SafetyLayer(plan.grid, plan.d_so_m, ROBOT)
+    pose = Pose2D(6.0, 0.56, -math.pi / 2)  # 0.06 m of clearance, facing the wall
+    person = TrackedPeople(np.array([[7.2, 1.2]]), np.array([[-0.3, 0.0]]), np.array([0.3]))
+    into_wall = (0.5, 0.0)
+    cmd = layer.filter(pose=pose, velocity=(0.3, 0.0), command=into_wall, people=person,
+                       obstacle_points_xy=np.zeros((0, 2)), dt_s=DT)
+    assert cmd != into_wall and layer.last_evading
+    # driven for 2 s, the layer's commands never touch the wall
+    field = BlockedField.from_grid(plan.grid)
+    x, y, yaw, v, w = pose.x_m, pose.y_m, pose.yaw_rad, 0.3, 0.0
+    p = np.array([7.2, 1.2])
+    for _ in range(20):
+        people = TrackedPeople(p[None], np.array([[-0.3, 0.0]]), np.array([0.3]))
+        c = layer.filter(pose=Pose2D(x, y, yaw), velocity=(v, w), command=into_wall, people=people,
+                         obstacle_points_xy=np.zeros((0, 2)), dt_s=DT)
+        v, w = limit_command(c[0], c[1], v_now_mps=v, w_now_rps=w, robot=ROBOT, dt_s=DT)
+        x, y, yaw = (float(a) for a in integrate_arc(x, y, yaw, v, w, DT))
+        p = p + np.array([-0.3, 0.0]) * DT
+        assert not discs_hit_blocked(field, np.array([[x, y]]), ROBOT.radius_m)[0]

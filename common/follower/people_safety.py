@@ -244,14 +244,17 @@ class SafetyLayer:
         obs = np.asarray(obstacle_points_xy, dtype=np.float64).reshape(-1, 2)
         tree = cKDTree(obs) if obs.shape[0] else None
         nominal = np.array([[float(command[0]), float(command[1])]])
-        pts0, _ = self.rollout(pose, velocity, nominal, tree)
+        pts0, ok0 = self.rollout(pose, velocity, nominal, tree)
         clear0 = float(self.clearance_m(pts0, moving)[0])
         self.last_clearance_m = clear0
-        if clear0 >= c.margin_m:
+        if clear0 >= c.margin_m and ok0[0]:
             return command
+        # a person threatens, or the follower's own command would touch a wall or a return (it can,
+        # from where an evasion left the robot off its path): the best command that is clear of both
         targets = np.concatenate([nominal, self._lattice])
         pts, ok = self.rollout(pose, velocity, targets, tree)
-        ok[0] = True  # the follower's own command is always a fallback
+        if not ok.any():
+            ok[0] = True  # nothing is clear: the follower's own command is the fallback
         clear = self.clearance_m(pts, moving)
         cost = (np.abs(targets[:, 0] - nominal[0, 0]) / rb.v_max_mps
                 + c.w_turn * np.abs(targets[:, 1] - nominal[0, 1]) / rb.w_max_rps)
