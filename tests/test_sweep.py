@@ -386,8 +386,11 @@ def test_sweep_progress_off_a_terminal_names_each_run(tmp_path: Path) -> None:
     lines = log.getvalue().splitlines()
     ids = [r.run_id for r in expand_runs(_exp(TINY), limit=2)]
     assert len(lines) == 3 and "\r" not in log.getvalue()
-    assert lines[1].startswith("sweep tiny: 1/2 done") and lines[1].endswith(f"{ids[0]} timeout in 0 s")
+    assert lines[1].startswith("sweep tiny: 1/2 done")
     assert lines[2].startswith("sweep tiny: 2/2 done · 0 failed · 0 remaining")
+    # each line names the run that just ended (in the order they end: not always the submission's)
+    named = {line.rsplit(" · ", 1)[1] for line in lines[1:]}
+    assert named == {f"{i} timeout in 0 s" for i in ids}
 
 
 # -- the command ----------------------------------------------------------------------------------
