@@ -107,8 +107,7 @@ def _best_reversal(cost: np.ndarray, order: np.ndarray, nn: np.ndarray) -> tuple
     bwd = np.concatenate([[0.0], np.cumsum(cost[order[1:], order[:-1]])])  # the same edges reversed
     i = np.arange(k)[:, None]
     a = seq[:k][:, None]  # the stop before order[i]
-    c = nn[seq[:k]]  # [k, m] candidate c for each i
-    c = np.where(c == 0, order[0], c)  # (never: the start is no stop's neighbour)
+    c = nn[seq[:k]]  # [k, m] candidate c for each i (stops only: `_neighbours` never names the start)
     j = pos[c]
     b = order[:k][:, None]
     has_d = j + 1 < k
