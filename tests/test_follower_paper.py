@@ -239,3 +239,51 @@ def test_full_speed_beside_a_wall_at_the_wall_saturation_while_people_still_slow
     paper = PaperFollower(plan, ROBOT, PaperFollowerConfig(clearance_saturation_m=math.inf))
     paper.command(obstacle_points_xy=none, **kw)
     assert 0.0 <= paper.last_clearance <= 1.0
+
+
+def _heading_case(law: str, yaw: float, gain: float = 1.5, v_r: float = 0.3) -> tuple[float, float]:
+    """One command on an open floor, the path straight ahead along x, the robot moving at v_r."""
+    free = np.ones((60, 120), dtype=bool)
+    free[[0, -1], :] = False
+    free[:, [0, -1]] = False
+    plan = make_plan(free)
+    path = polyline((1.0, 3.0), (11.0, 3.0))
+    f = PaperFollower(plan, ROBOT, PaperFollowerConfig(speed_law=law, turn_gain=gain))
+    # v_r and w_r where the limits do not bind: v* and w* are Alg. 5's targets
+    w_target = max(-ROBOT.w_max_rps, min(gain * ROBOT.w_max_rps * -yaw, ROBOT.w_max_rps))
+    v, w = f.command(pose=Pose2D(1.0, 3.0, yaw), velocity=(v_r, w_target), path_xy=path,
+                     obstacle_points_xy=np.zeros((0, 2)), dt_s=0.1)
+    return v, w
+
+
+def test_the_cosine_law_drives_at_the_speed_component_towards_the_destination():
+    # x_dest is far ahead on the x axis: dtheta = -yaw (to within the destination's 3 cm offset)
+    for yaw in (0.1, 0.3):  # the robot already at the target speed: the limits do not bind
+        dtheta = -yaw
+        w_expected = 1.5 * ROBOT.w_max_rps * dtheta
+        v_cos = ROBOT.v_max_mps * math.cos(dtheta)
+        v, w = _heading_case("cosine", yaw, v_r=v_cos)
+        assert w == pytest.approx(w_expected, abs=0.02)
+        assert v == pytest.approx(v_cos, abs=0.01)
+        v_alg5 = ROBOT.v_max_mps * (1 - abs(w_expected) / ROBOT.w_max_rps)
+        v5, w5 = _heading_case("alg5", yaw, v_r=v_alg5)
+        assert w5 == pytest.approx(w, abs=1e-9)  # the same turn
+        assert v5 == pytest.approx(v_alg5, abs=0.01)
+        assert v > v5 + 0.02  # Alg. 5 line 5 slows the robot more for the same heading error
+
+
+def test_the_cosine_law_turns_on_the_spot_while_the_turn_rate_saturates():
+    # dtheta = 0.8 rad: 1.5 x w_max x 0.8 > w_max, the turn saturates -> no forward speed yet
+    v, w = _heading_case("cosine", 0.8, gain=1.5)
+    assert abs(w) == pytest.approx(ROBOT.w_max_rps)
+    assert v == pytest.approx(0.3 - ROBOT.brake_mps2 * 0.1, abs=1e-9) or v == 0.0  # braking
+    # the same heading error with the paper's gain 1 fits the turn rate: it drives on
+    v1, w1 = _heading_case("cosine", 0.8, gain=1.0)
+    assert abs(w1) < ROBOT.w_max_rps and v1 > 0.3
+
+
+def test_the_follower_config_refuses_an_unknown_speed_law_and_a_bad_gain():
+    with pytest.raises(ConfigError, match="speed_law"):
+        PaperFollowerConfig(speed_law="fast")
+    with pytest.raises(ConfigError, match="turn_gain"):
+        PaperFollowerConfig(turn_gain=0.0)

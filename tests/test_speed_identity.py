@@ -4,7 +4,8 @@
   computed with the code *before* the issue-4 speed-ups (commit 3f3f551) and re-pinned where a change
   meant to move the robot (issue 16: standpoints that see their cells, eq. (5) at x_p, the
   noise threshold in m^2; then the tour over the partitions, deciding when a goal is due, the wall
-  clearance saturation; issue 19: the safety layer on by default). Any other change that moves
+  clearance saturation; issue 19: the safety layer on by default; issue 16 again: the follower's
+  cosine speed law and the 0.45 m wall saturation). Any other change that moves
   the robot by one bit fails here. The
   trajectory is float64 (t, x, y, yaw); another CPU or numpy build may round a transcendental
   function differently, so the bit-exact hash is checked on x86-64 (where the pins were made and
@@ -46,18 +47,18 @@ from common.planning.fmm.window import start_cut_off as _start_cut_off
 PINNED = {
     "small_seed0_60s": (
         dict(map="small", obstacles=25, seed=0, max_time_s=60.0),
-        dict(monitored_ratio=0.286068, path_length_m=23.2182, steps=600, end_reason="timeout"),
-        "987fbc5864badc209ff137a8424acbd2b53630f4ea5a720fd77720dae1e24c6e",
+        dict(monitored_ratio=0.347762, path_length_m=26.263, steps=600, end_reason="timeout"),
+        "10ddb76a85b458518d68928e12aba369e034a7685e881439ec09055f03370e31",
     ),
     "small_seed1_60s": (
         dict(map="small", obstacles=25, seed=1, max_time_s=60.0),
-        dict(monitored_ratio=0.179137, path_length_m=22.2701, steps=600, end_reason="timeout"),
-        "c99975f49526a3d6ece6e6d1914974324b01a2f59fdfc7183f67562082ccf2ad",
+        dict(monitored_ratio=0.275298, path_length_m=25.4154, steps=600, end_reason="timeout"),
+        "002a3739c01939972df8394da82636f9802a465753b540e223316212cb6e26f5",
     ),
     "large_seed1_40s": (  # the exact planner: the corridor is the one approximation (test below)
         dict(map="large", seed=1, max_time_s=40.0),
-        dict(monitored_ratio=0.199465, path_length_m=15.2284, steps=400, end_reason="timeout"),
-        "77737e4140ae30b25e3a813853fbc35d985d41c7af58279b39842b3a89234986",
+        dict(monitored_ratio=0.201907, path_length_m=16.8257, steps=400, end_reason="timeout"),
+        "231f261f6916bd077e8bcc61228be2b09100e2de6a7eaf201b90832c4d9e291f",
     ),
 }
 

@@ -9,8 +9,13 @@ point of the scan (returns on free space; none -> inf). The clearance ratio
 d_dest-o = min(d_so, d_do)(x_dest) / max_pi max(d_so, d_do) (lines 1, 5), both distances capped at
 ``clearance_saturation_m`` (inf = the paper's formula), clipped to [0, 1].
 
-Alg. 5: dtheta = wrap(atan2(x_dest - x_r) - theta_r); w = w_max * dtheta (|w| <= w_max), limited to
-w_r +- alpha*dt (line 3, both ways); v = v_max * d_dest-o * (1 - |w*|/w_max) if |dtheta| < pi/2 else 0;
+Alg. 5: dtheta = wrap(atan2(x_dest - x_r) - theta_r); w = g * w_max * dtheta (|w| <= w_max; the
+paper's gain g = ``turn_gain`` = 1), limited to w_r +- alpha*dt (line 3, both ways);
+v = v_max * d_dest-o * h if |dtheta| < pi/2 else 0, with the paper's h = 1 - |w*|/w_max
+(``speed_law = "alg5"``) or, the default ``"cosine"``, h = cos(dtheta), the share of the speed
+that closes on x_dest, while the turn fits the turn rate (|w*| < w_max) and 0 while it saturates
+(turn first: driving on at a large heading error sweeps an arc that Alg. 4's clear segment does not
+cover). At a 0.5 rad heading error the paper's h is 0.5, the cosine 0.88 (docs/paper-notes.md).
 v* = min(v, v_r + accel*dt) and >= v_r - brake*dt, within [0, v_max]. Line 8 (``max(v_max, v_r + dv)``
 when dtheta == 0) is a typo for min and a measure-zero case: line 5 is used for every dtheta (so
 d_dest-o always applies). Within ``goal_tolerance_m`` of the path's last point the robot brakes to 0
@@ -32,6 +37,7 @@ from common.geometry import Pose2D, wrap_angle_rad
 from common.robot import RobotConfig
 
 _CHUNK = 128  # path points tested per vectorised block of the Alg. 4 walk
+SPEED_LAWS = ("cosine", "alg5")  # how the heading error slows v (PaperFollowerConfig.speed_law)
 
 
 @dataclass(frozen=True)
@@ -41,14 +47,19 @@ class PaperFollowerConfig:
     safety_radii: float = 2.0  # safety distance to dynamic obstacles in robot radii (Alg. 4: 2R)
     search_window_m: float = 2.0  # the nearest path point is searched this far ahead of the last one, m
     clearance_saturation_m: float = 1.0  # clearances above this count as full speed (inf = paper), m
-    wall_saturation_m: float | None = 0.6  # wall clearance (d_so) counting as full speed; None = the above, m
+    wall_saturation_m: float | None = 0.45  # wall clearance (d_so) read as full speed; None = the above, m
+    speed_law: str = "cosine"  # v's heading factor: "cosine" = cos(dtheta), "alg5" = 1 - |w*|/w_max (line 5)
+    turn_gain: float = 1.0  # w = turn_gain * w_max * dtheta before the limits (Alg. 5 line 2: 1)
 
     def __post_init__(self) -> None:
         for name in ("min_lookahead_m", "goal_tolerance_m", "safety_radii"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"follower {name} must be a number >= 0, got {value!r}")
-        for name in ("search_window_m", "clearance_saturation_m", "wall_saturation_m"):
+        if self.speed_law not in SPEED_LAWS:
+            laws = ", ".join(SPEED_LAWS)
+            raise ConfigError(f"follower speed_law must be one of {laws}, got {self.speed_law!r}")
+        for name in ("search_window_m", "clearance_saturation_m", "wall_saturation_m", "turn_gain"):
             value = getattr(self, name)
             if value is None and name == "wall_saturation_m":
                 continue
@@ -204,9 +215,15 @@ class PaperFollower:
         rb = self._robot
         v_lo, v_hi, w_lo, w_hi = self._limits(v_r, w_r, dt_s)
         dtheta = float(wrap_angle_rad(math.atan2(dest[1] - pose.y_m, dest[0] - pose.x_m) - pose.yaw_rad))
-        w = max(-rb.w_max_rps, min(rb.w_max_rps * dtheta, rb.w_max_rps))
+        cfg = self._cfg
+        w = max(-rb.w_max_rps, min(cfg.turn_gain * rb.w_max_rps * dtheta, rb.w_max_rps))
         w_star = max(-rb.w_max_rps, min(max(w, w_lo), w_hi, rb.w_max_rps))
-        v = rb.v_max_mps * ratio * (1.0 - abs(w_star) / rb.w_max_rps) if abs(dtheta) < math.pi / 2 else 0.0
+        if abs(dtheta) >= math.pi / 2:
+            v = 0.0
+        elif cfg.speed_law == "cosine":  # the speed component towards x_dest, once the turn fits
+            v = rb.v_max_mps * ratio * math.cos(dtheta) if abs(w_star) < rb.w_max_rps else 0.0
+        else:  # Alg. 5 line 5
+            v = rb.v_max_mps * ratio * (1.0 - abs(w_star) / rb.w_max_rps)
         v_star = min(max(v, v_lo), v_hi)
         v_star = max(0.0, min(v_star, rb.v_max_mps))
         return v_star, w_star
