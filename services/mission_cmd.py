@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from common.mission.runner import MissionResult, run_mission
-from services.output_files import check_writable, write_atomic
+from services.output_files import check_writable, write_atomic, write_summary, write_trajectory
 
 
 def prepare_out_dir(out: Path) -> None:
@@ -50,20 +50,6 @@ def write_outputs(result: MissionResult, out: Path) -> None:
 
 _END_WORDS = {"complete": "complete", "collision": "ended in a collision", "timeout": "time limit reached",
               "stuck": "stopped: no progress"}
-
-
-def write_summary(summary: dict, out: Path) -> None:
-    """summary.json, last of a mission's outputs: once it is there, the rest is too."""
-    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-
-
-def write_trajectory(trajectory: np.ndarray, path: Path) -> None:
-    """The robot's trajectory, one row per control step: t_s, x_m, y_m, yaw_rad (full precision)."""
-    import io
-
-    buf = io.BytesIO()
-    np.savetxt(buf, trajectory, delimiter=",", header="t_s,x_m,y_m,yaw_rad", comments="", fmt="%.17g")
-    write_atomic(path, buf.getvalue())
 
 
 def viewer_command(*paths: str) -> str:

@@ -5,6 +5,8 @@
   new one, never a part. Failures are one ``UserInputError`` line naming the file.
 - ``check_writable(folder, what)``: create the folder and a probe file in it before any work, so a
   read-only or impossible ``--out`` fails at once instead of after the whole mission.
+- ``write_summary(summary, out)``, ``write_trajectory(array, path)``: a mission's summary.json and
+  trajectory.csv (``mada mission``, the simulator and the bridge write them alike);
 - ``OutLock``: an exclusive ``flock`` on ``<out>/.mada.lock`` held while a mission writes there; a
   second live mission on the same ``--out`` is refused (the kernel drops the lock when the holder
   dies, however it dies, so a stale lock never blocks).
@@ -19,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import io
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -63,6 +66,21 @@ def save_figure_atomic(fig, path: Path, **kw) -> None:
     """``fig.savefig`` into memory (format from the suffix), then ``write_atomic``."""
     buf = io.BytesIO()
     fig.savefig(buf, format=Path(path).suffix.lstrip(".") or "png", **kw)
+    write_atomic(path, buf.getvalue())
+
+
+def write_summary(summary: dict, out: Path) -> None:
+    """summary.json, last of a mission's outputs: once it is there, the rest is too."""
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+
+
+def write_trajectory(trajectory, path: Path) -> None:
+    """The robot's trajectory (an array), one row per control step: t_s, x_m, y_m, yaw_rad (full
+    precision)."""
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.savetxt(buf, trajectory, delimiter=",", header="t_s,x_m,y_m,yaw_rad", comments="", fmt="%.17g")
     write_atomic(path, buf.getvalue())
 
 
