@@ -25,6 +25,7 @@ from common.mission.config import MissionConfig
 from common.mission.setup import MissionSetup, setup_from_grid
 from services.checkpoint import StateConfig
 from services.runtime import Node, ZenohConfig, install_signal_handlers
+from services.service_config import ServiceConfig
 
 EXIT_USAGE = 2
 
@@ -109,14 +110,6 @@ def add_state_options(p: argparse.ArgumentParser) -> None:
         help="with --state-dir: snapshot the state once the steps since the last snapshot took this "
         "many seconds of computation (bounds the replay on restart)",
     )
-
-
-def state_config_from_args(args: argparse.Namespace) -> StateConfig | None:
-    """The state options of `add_state_options` as a StateConfig; None without ``--state-dir``."""
-    if args.state_dir is None:
-        return None
-    return StateConfig(Path(args.state_dir), snapshot_s=float(args.snapshot_s),
-                       key_file=Path(args.state_key) if args.state_key else None)
 
 
 def positive_seconds(text: str) -> float:
@@ -243,11 +236,11 @@ def last_step(setup: MissionSetup) -> int:
     return max_step(setup.cfg.max_time_s, setup.cfg.dt_s)
 
 
-def stamp_guard(args: argparse.Namespace):
+def stamp_guard(*, realtime: bool):
     """Stamps monotonic per source; in real time also not ahead of the wall clock (FUTURE_S)."""
     from common.message_rules import FUTURE_S, StampGuard
 
-    return StampGuard(future_s=FUTURE_S if args.realtime else None)
+    return StampGuard(future_s=FUTURE_S if realtime else None)
 
 
 def refuse_step(node: Node, inputs, key: str, k: int, why: str) -> None:
@@ -258,7 +251,7 @@ def refuse_step(node: Node, inputs, key: str, k: int, why: str) -> None:
 
 
 def open_service_recording(
-    args: argparse.Namespace, mission_id: str, service: str, *, resumed_at: int | None = None, mission=None
+    config: ServiceConfig, mission_id: str, *, resumed_at: int | None = None, mission=None
 ):
     """The service's Rerun recording (file or viewer), or None with --no-rrd; ``mission`` (the
     MissionConfig) becomes its properties and name.
@@ -266,17 +259,19 @@ def open_service_recording(
     A service resumed after step k writes ``<service>.resumed-<k>.rrd`` beside the recording of
     the process that died, which stays as it was (readable, up to what it had flushed).
     """
-    if args.no_rrd and not args.viewer:
+    rec = config.recording
+    if not rec.enabled and not rec.viewer:
         return None
     from services.viz.rerun_log import open_recording
 
-    out_dir = None if args.viewer else args.recordings / mission_id
+    service = config.name
+    out_dir = None if rec.viewer else rec.folder / mission_id
     name = service if resumed_at is None else f"{service}.resumed-{resumed_at}"
     n = 1
     while resumed_at is not None and out_dir is not None and (out_dir / f"{name}.rrd").exists():
         n += 1  # resumed twice after the same step: never overwrite a recording
         name = f"{service}.resumed-{resumed_at}-{n}"
-    return open_recording(mission_id, service=name, out_dir=out_dir, connect=args.viewer, mission=mission)
+    return open_recording(mission_id, service=name, out_dir=out_dir, connect=rec.viewer, mission=mission)
 
 
 HEARTBEAT_ENV = "MADA_HEARTBEAT"  # file a service rewrites every HEARTBEAT_PERIOD_S while healthy
@@ -310,11 +305,15 @@ def service_main(
     name: str,
     argv: Sequence[str] | None,
     configure: Callable[[argparse.ArgumentParser], None],
-    run: Callable[[argparse.Namespace, Node, threading.Event], int],
+    run: Callable[[ServiceConfig, Node, threading.Event], int],
+    *,
+    options: Callable[[argparse.Namespace], object] | None = None,
 ) -> int:
     """Parse options, open the node, run; user errors are one line and exit code 2.
 
-    ``run`` must call ``node.announce()`` once its subscribers are declared (ready to receive).
+    ``run`` gets the typed `ServiceConfig` (``options(args)``, the service's own options, in its
+    ``options`` field: built inside the node's block, where ``run`` starts). It must call
+    ``node.announce()`` once its subscribers are declared (ready to receive).
     """
     parser = ServiceParser(prog=f"mada-{name}", description=f"the mada {name} service")
     add_service_options(parser)
@@ -326,7 +325,7 @@ def service_main(
         with Node(name, Keys(args.robot), zenoh_config_from_args(args), announce=False) as node:
             beat = _start_heartbeat(node, os.environ.get(HEARTBEAT_ENV, ""))
             try:
-                return run(args, node, stop)
+                return run(ServiceConfig.from_args(name, args, options), node, stop)
             finally:
                 if beat is not None:
                     beat.set()

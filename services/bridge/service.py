@@ -24,11 +24,12 @@ import json
 import math
 import threading
 import time
-import tomllib
 import uuid
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
@@ -41,109 +42,19 @@ from common.mission.convert import pose_msg, scan_msg
 from common.mission.setup import setup_from_grid
 from common.robot import RobotConfig
 from common.ros_cdr import CdrError, RosTypes
-from common.sensor_model import LaserMount
+from services.bridge.config import CMD_VEL_TYPES, POSE_SOURCES, BridgeConfig, load_bridge_toml
 from services.bridge.inputs import RobotInputs
+from services.bridge.rviz import RvizPublisher
+from services.mission_host import MissionHost
+from services.output_files import write_trajectory
 from services.runtime import Node
-from services.service_base import map_msg, open_service_recording, service_main
+from services.service_base import open_service_recording, service_main
+from services.service_config import ServiceConfig
 
 NAME = "bridge"
-POSE_SOURCES = ("odom", "amcl_pose", "tf")
-CMD_VEL_TYPES = ("auto", "twist", "twist_stamped")  # auto: TwistStamped on Jazzy, Twist on Humble
 MAP_FROM_TOPIC = "topic"  # --map topic (the default): the first OccupancyGrid on the map topic
 DEFAULT_VISIBILITY_M = 5.0  # Sec. 8.5: the real robot monitors within v_r = 5 m
 TF_STATIC_WAIT_S = 2.0  # how long the start waits for a /tf_static laser mount before the options
-_TOPIC_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_/-")
-
-
-def _positive(value: object) -> bool:
-    real = isinstance(value, int | float) and not isinstance(value, bool)
-    return real and math.isfinite(value) and value > 0
-
-
-def _topic_key(name: str, what: str) -> str:
-    key = name.strip("/")
-    if not key or not set(key) <= _TOPIC_CHARS or "//" in key:
-        raise ConfigError(f"{what} must be a ROS topic name like 'scan' or 'robot1/scan', got {name!r}")
-    return key
-
-
-@dataclass(frozen=True)
-class BridgeConfig:
-    """How the robot's ROS topics appear on Zenoh, and the safety limits of the bridge."""
-
-    ros_prefix: str = ""  # zenoh-bridge-ros2dds `namespace` without the leading '/' ("" = none)
-    scan_topic: str = "scan"  # sensor_msgs/msg/LaserScan topic
-    odom_topic: str = "odom"  # nav_msgs/msg/Odometry topic (pose and twist)
-    amcl_topic: str = "amcl_pose"  # geometry_msgs/msg/PoseWithCovarianceStamped topic
-    cmd_vel_topic: str = "cmd_vel"  # geometry_msgs/msg/Twist or TwistStamped topic the robot obeys
-    map_topic: str = "map"  # nav_msgs/msg/OccupancyGrid topic (when no map file is given)
-    tf_topic: str = "tf"  # tf2_msgs/msg/TFMessage, dynamic transforms (pose source tf)
-    tf_static_topic: str = "tf_static"  # tf2_msgs/msg/TFMessage, static transforms (the laser mount)
-    path_topic: str = "mada_path"  # nav_msgs/msg/Path out: the planned path, for RViz
-    goal_topic: str = "mada_goal"  # geometry_msgs/msg/PoseStamped out: the goal, for RViz
-    areas_topic: str = "mada_dynamic_areas"  # visualization_msgs/msg/MarkerArray out: dynamic areas
-    pose_source: str = "odom"  # "odom" (odometry = map frame), "amcl_pose" (AMCL + odometry), "tf"
-    distro: str = "humble"  # ROS 2 distro of the message definitions: humble | jazzy
-    cmd_vel_type: str = "auto"  # "twist", "twist_stamped", or "auto": stamped on jazzy, plain on humble
-    map_frame: str = "map"  # REP-105 frames: the map (path, goal and areas are published in it)
-    odom_frame: str = "odom"  # the odometry frame (map -> odom from the localiser on /tf)
-    base_frame: str = "base_link"  # the robot body (odom -> base_link; TwistStamped frame_id)
-    laser_from_tf: bool = True  # the laser mount from /tf_static (base_frame -> scan frame) if it is there
-    laser_x_m: float = 0.0  # laser position ahead of the robot centre, metres (without /tf_static)
-    laser_y_m: float = 0.0  # laser position left of the robot centre, metres (without /tf_static)
-    laser_yaw_rad: float = 0.0  # laser heading relative to the robot, radians (without /tf_static)
-    cmd_timeout_s: float = 0.5  # zero Twist when no CmdVel came for this long, seconds
-    pose_timeout_s: float = 0.5  # zero Twist when odometry stopped for this long, seconds
-    cmd_rate_hz: float = 20.0  # Twist rate towards the robot (commands are also sent on arrival), Hz
-
-    def __post_init__(self) -> None:
-        if self.ros_prefix.strip("/"):
-            object.__setattr__(self, "ros_prefix", _topic_key(self.ros_prefix, "ros-prefix"))
-        else:
-            object.__setattr__(self, "ros_prefix", "")
-        for name in _TOPIC_FIELDS:
-            object.__setattr__(self, name, _topic_key(getattr(self, name), name.replace("_", "-")))
-        if self.pose_source not in POSE_SOURCES:
-            raise ConfigError(
-                f"pose source must be one of {', '.join(POSE_SOURCES)}, got {self.pose_source!r}"
-            )
-        if self.distro not in ("humble", "jazzy"):
-            raise ConfigError(f"distro must be humble or jazzy, got {self.distro!r}")
-        if self.cmd_vel_type not in CMD_VEL_TYPES:
-            raise ConfigError(
-                f"cmd-vel-type must be one of {', '.join(CMD_VEL_TYPES)}, got {self.cmd_vel_type!r}"
-            )
-        for name in ("map_frame", "odom_frame", "base_frame"):
-            value = getattr(self, name)
-            if not isinstance(value, str) or not value.strip("/") or not set(value) <= _TOPIC_CHARS:
-                what = name.replace("_", "-")
-                raise ConfigError(f"{what} must be a frame id like 'base_link', got {value!r}")
-            object.__setattr__(self, name, value.strip().lstrip("/"))
-        if not isinstance(self.laser_from_tf, bool):
-            raise ConfigError(f"laser_from_tf must be true or false, got {self.laser_from_tf!r}")
-        LaserMount(self.laser_x_m, self.laser_y_m, self.laser_yaw_rad)  # validates
-        for name in ("cmd_timeout_s", "pose_timeout_s", "cmd_rate_hz"):
-            if not _positive(getattr(self, name)):
-                raise ConfigError(f"{name} must be a positive number, got {getattr(self, name)!r}")
-
-    def key(self, topic: str) -> str:
-        """The Zenoh key of a ROS topic as zenoh-bridge-ros2dds exposes it."""
-        return f"{self.ros_prefix}/{topic}" if self.ros_prefix else topic
-
-    @property
-    def mount(self) -> Pose2D:
-        return LaserMount(self.laser_x_m, self.laser_y_m, self.laser_yaw_rad).pose
-
-    @property
-    def stamped(self) -> bool:
-        """TwistStamped on cmd_vel (Jazzy's diff_drive_controller and Nav2 default), else Twist."""
-        if self.cmd_vel_type == "auto":
-            return self.distro == "jazzy"
-        return self.cmd_vel_type == "twist_stamped"
-
-
-_TOPIC_FIELDS = ("scan_topic", "odom_topic", "amcl_topic", "cmd_vel_topic", "map_topic", "tf_topic",
-                 "tf_static_topic", "path_topic", "goal_topic", "areas_topic")
 
 
 _CLI_FIELDS = {  # option dest -> BridgeConfig field
@@ -157,30 +68,6 @@ _CLI_FIELDS = {  # option dest -> BridgeConfig field
     "laser_yaw": "laser_yaw_rad", "cmd_timeout": "cmd_timeout_s", "pose_timeout": "pose_timeout_s",
     "cmd_rate": "cmd_rate_hz",
 }
-
-
-def load_bridge_toml(path: Path) -> tuple[dict, dict]:
-    """(bridge fields, [mission] table) of a bridge TOML file."""
-    try:
-        doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"bridge config {str(path)!r} does not exist") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"bridge config {str(path)!r} cannot be read: {exc}") from None
-    mission = doc.pop("mission", {})
-    if not isinstance(mission, dict):
-        raise ConfigError(f"bridge config {str(path)!r}: [mission] must be a table")
-    map_file = doc.pop("map", None)
-    known = {f.name for f in dataclasses.fields(BridgeConfig)}
-    unknown = sorted(set(doc) - known)
-    if unknown:
-        raise ConfigError(f"bridge config {str(path)!r}: unknown key(s) {', '.join(unknown)}")
-    if map_file is not None:
-        if not isinstance(map_file, str):
-            raise ConfigError(f"bridge config {str(path)!r}: map must be a file path")
-        p = Path(map_file)
-        doc["__map__"] = str(p if p.is_absolute() else Path(path).parent / p)
-    return doc, mission
 
 
 def bridge_config(args: argparse.Namespace) -> tuple[BridgeConfig, dict, str | None]:
@@ -199,6 +86,28 @@ def bridge_config(args: argparse.Namespace) -> tuple[BridgeConfig, dict, str | N
         raise ConfigError(f"bridge config: {exc}") from None
     given = args.map not in (None, "", MAP_FROM_TOPIC)
     return cfg, mission, (args.map if given else map_file)
+
+
+@dataclass(frozen=True)
+class BridgeOptions:
+    """The bridge's own options: the robot's topics and limits, and the mission it owns."""
+
+    bridge: BridgeConfig = field(default_factory=BridgeConfig)  # the options over the bridge TOML file
+    mission_table: Mapping[str, Any] = field(default_factory=dict)  # the TOML's [mission] table
+    map_file: str | None = None  # a map file (--map or the TOML's map); None: the map topic
+    start_given: bool = False  # --start was given (ignored: the robot's first pose is the start)
+    mission_id: str | None = None  # the mission id every process shares (None: a new one)
+    out: Path = Path("out/bridge")  # folder of summary.json and trajectory.csv
+    # the mission options as parsed: a MissionConfig once the robot's first pose is known (where a
+    # bad value is reported, after the map and the pose, as it always was)
+    mission_options: Mapping[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> BridgeOptions:
+        cfg, mission, map_file = bridge_config(args)
+        return cls(bridge=cfg, mission_table=MappingProxyType(dict(mission)), map_file=map_file,
+                   start_given=args.start is not None, mission_id=args.mission_id, out=args.out,
+                   mission_options=MappingProxyType(dict(vars(args))))
 
 
 def safe_command(now_s: float, *, running: bool, cmd: m.CmdVel | None, cmd_wall_s: float,
@@ -265,16 +174,14 @@ def _load_map_file(spec: str) -> GridMap:
     return load_scenario(spec).grid
 
 
-def _mission_config(
-    args: argparse.Namespace, mission_table: dict, map_label: str, start: Pose2D
-) -> MissionConfig:
+def _mission_config(opts: BridgeOptions, map_label: str, start: Pose2D) -> MissionConfig:
     from services.mission_options import mission_config_from_args
 
-    ns = argparse.Namespace(**vars(args))
+    ns = argparse.Namespace(**opts.mission_options)
     ns.map, ns.start = map_label, None
     base = mission_config_from_args(ns)
     data = dataclasses.asdict(base)
-    data.update(mission_table)
+    data.update(opts.mission_table)
     cfg = MissionConfig.from_dict(data)
     return dataclasses.replace(
         cfg,
@@ -287,16 +194,17 @@ def _mission_config(
 
 
 # --------------------------------------------------------------------------- run
-def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
+def run(config: ServiceConfig[BridgeOptions], node: Node, stop: threading.Event) -> int:
     import zenoh
     import zenoh.ext
 
-    cfg, mission_table, map_file = bridge_config(args)
+    opts = config.options
+    cfg, map_file = opts.bridge, opts.map_file
     rt = RosTypes(cfg.distro)
     keys = node.keys
     robot_in = RobotInputs(cfg.pose_source, map_frame=cfg.map_frame, odom_frame=cfg.odom_frame,
                            base_frame=cfg.base_frame)
-    if args.start is not None:
+    if opts.start_given:
         node.log("--start is ignored: the robot's first pose is the start")
 
     def on_ros(key: str, decode: Callable[[bytes], object], sink: Callable[[object], None]):
@@ -384,8 +292,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
              f"pose from {cfg.pose_source}; path, goal and areas on {cfg.key(cfg.path_topic)}, "
              f"{cfg.key(cfg.goal_topic)}, {cfg.key(cfg.areas_topic)}")
     try:
-        return _mission(args, node, stop, cfg, mission_table, map_file, robot_in, running, status_rx, safety,
-                        limits)
+        return _mission(config, node, stop, robot_in, running, status_rx, safety, limits)
     finally:
         done.set()
         for t in threads:
@@ -400,83 +307,33 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         twist_pub.undeclare()
 
 
-class RvizPublisher:
-    """The planner's path and goal and perception's dynamic areas, back to ROS for RViz (CDR)."""
-
-    def __init__(self, node: Node, cfg: BridgeConfig, rt: RosTypes, done: threading.Event) -> None:
-        keys = node.keys
-        self.cfg, self.rt, self.done = cfg, rt, done
-        self.inputs = (node.latest(keys.path, m.Path), node.latest(keys.goal, m.Goal),
-                       node.latest(keys.dynamic_areas, m.DynamicAreas))
-        session = node.session
-        self.pubs = tuple(session.declare_publisher(cfg.key(t))
-                          for t in (cfg.path_topic, cfg.goal_topic, cfg.areas_topic))
-        self.log = node.log
-        self.sent = [0, 0, 0]
-
-    def encode(self, msg: m.Message) -> bytes | None:
-        cfg, rt = self.cfg, self.rt
-        if isinstance(msg, m.Path):
-            return rt.encode_path(msg.points_xy, msg.stamp_s, frame_id=cfg.map_frame)
-        if isinstance(msg, m.Goal):
-            if not msg.has_goal:
-                return None
-            return rt.encode_pose_stamped(Pose2D(msg.x_m, msg.y_m, 0.0), msg.stamp_s, frame_id=cfg.map_frame)
-        return rt.encode_area_markers(list(msg.polygons), msg.dense, msg.stamp_s, frame_id=cfg.map_frame)
-
-    def loop(self) -> None:
-        while not self.done.is_set():
-            busy = False
-            for i, (rx, pub) in enumerate(zip(self.inputs, self.pubs, strict=True)):
-                msg = rx.take(timeout_s=0.0)
-                if msg is None:
-                    continue
-                busy = True
-                try:
-                    data = self.encode(msg)
-                except CdrError as exc:
-                    self.log(f"cannot publish {type(msg).__name__} to ROS: {exc}")
-                    continue
-                if data is not None:
-                    pub.put(data)
-                    self.sent[i] += 1
-            if not busy:
-                self.done.wait(0.02)  # the viz rate limit (50 Hz at most), not a synchronisation
-
-    def close(self) -> None:
-        for pub in self.pubs:
-            pub.undeclare()
-
-
-def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission_table: dict,
-             map_file: str | None, robot_in: RobotInputs, running: threading.Event, status_rx, safety: dict,
-             limits: dict) -> int:
-    from services.mission_cmd import write_trajectory
-
-    keys = node.keys
+def _mission(config: ServiceConfig[BridgeOptions], node: Node, stop: threading.Event, robot_in: RobotInputs,
+             running: threading.Event, status_rx, safety: dict, limits: dict) -> int:
+    opts = config.options
+    cfg, map_file, timeout_s = opts.bridge, opts.map_file, config.startup_timeout_s
     if map_file is not None:
         grid = _load_map_file(map_file)
     else:
         node.log(f"waiting for an OccupancyGrid on {cfg.key(cfg.map_topic)}")
-        grid = robot_in.grid(args.startup_timeout, stop)
+        grid = robot_in.grid(timeout_s, stop)
         if grid is None:
             if stop.is_set():
                 return 0
             raise UserInputError(
-                f"no OccupancyGrid on {cfg.key(cfg.map_topic)} within {args.startup_timeout:.0f} s"
+                f"no OccupancyGrid on {cfg.key(cfg.map_topic)} within {timeout_s:.0f} s"
             )
     node.log(f"waiting for the robot's pose ({cfg.pose_source})")
-    first = robot_in.first_pose(args.startup_timeout, stop)
+    first = robot_in.first_pose(timeout_s, stop)
     if first is None:
         if stop.is_set():
             return 0
         if cfg.pose_source == "tf":
             raise UserInputError(
                 f"no {cfg.map_frame} -> {cfg.odom_frame} -> {cfg.base_frame} transforms on "
-                f"{cfg.key(cfg.tf_topic)} within {args.startup_timeout:.0f} s"
+                f"{cfg.key(cfg.tf_topic)} within {timeout_s:.0f} s"
             )
         topic = cfg.amcl_topic if cfg.pose_source == "amcl_pose" else cfg.odom_topic
-        raise UserInputError(f"no robot pose on {cfg.key(topic)} within {args.startup_timeout:.0f} s")
+        raise UserInputError(f"no robot pose on {cfg.key(topic)} within {timeout_s:.0f} s")
     mount, mount_from = cfg.mount, "the options (--laser-x/-y/-yaw)"
     if cfg.laser_from_tf:
         found = robot_in.wait_laser_mount(TF_STATIC_WAIT_S, stop)
@@ -484,20 +341,13 @@ def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission
             mount, frame = found
             mount_from = f"/tf_static ({cfg.base_frame} -> {frame})"
     node.log(f"laser mount ({mount.x_m:.3f}, {mount.y_m:.3f}, {mount.yaw_rad:.3f}) from {mount_from}")
-    resolved = _mission_config(args, mission_table, map_file or f"ros:{cfg.key(cfg.map_topic)}", first.pose)
+    resolved = _mission_config(opts, map_file or f"ros:{cfg.key(cfg.map_topic)}", first.pose)
     setup = setup_from_grid(resolved, grid)  # raises when the robot's pose is not in the free space
     limits["robot"] = resolved.robot
-    mission_id = args.mission_id or uuid.uuid4().hex[:12]
-    cfg_msg = m.MissionConfigMsg(mission_id=mission_id, config_json=resolved.to_json())
-    the_map = map_msg(grid)
-    node.queryable(keys.mission_config, lambda: cfg_msg)
-    node.queryable(keys.map, lambda: the_map)
-    pub_clock = node.publisher(keys.clock, msg_type=m.Clock)
-    pub_pose = node.publisher(keys.pose, msg_type=m.Pose)
-    pub_scan = node.publisher(keys.scan, msg_type=m.Scan)
-    pub_end = node.publisher(keys.sim_status, msg_type=m.MissionStatus, history=1)
+    mission_id = opts.mission_id or uuid.uuid4().hex[:12]
+    host = MissionHost(node, mission_id, resolved, grid)
     log = None
-    rec = open_service_recording(args, mission_id, NAME, mission=resolved)
+    rec = open_service_recording(config, mission_id, mission=resolved)
     if rec is not None:
         from services.viz.rerun_log import MissionLogger
 
@@ -535,9 +385,7 @@ def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission
         vel = st.velocity if st.velocity is not None else (0.0, 0.0)
         p_msg = pose_msg(st.pose, vel, stamp_s=st.stamp_s, step=k)
         s_msg = scan_msg(scan, step=k, robot=st.pose)  # the pose at the scan's stamp
-        pub_scan.put(s_msg)  # first: perception's only input (it carries the pose)
-        pub_pose.put(p_msg)
-        pub_clock.put(m.Clock(step=k, time_s=float(scan.stamp_s)))
+        host.publish_step(s_msg, p_msg, m.Clock(step=k, time_s=float(scan.stamp_s)))
         trajectory.append((st.stamp_s, st.pose.x_m, st.pose.y_m, st.pose.yaw_rad))
         if log is not None:
             log.set_time(k, scan.stamp_s)
@@ -566,13 +414,11 @@ def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission
         "pose_source": cfg.pose_source,
         "rejected_payloads": {key: e.rejected for key, e in node.counter.snapshot().items() if e.rejected},
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    write_trajectory(np.asarray(trajectory, dtype=np.float64).reshape(-1, 4), args.out / "trajectory.csv")
-    pub_end.put(m.MissionStatus(
-        stamp_s=float(t_last or 0.0), step=max(k - 1, 0), state=end_reason,
-        monitored_ratio=min(max(ratio, 0.0), 1.0), detail=f"mission {mission_id} ended",
-    ))
+    opts.out.mkdir(parents=True, exist_ok=True)
+    (opts.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_trajectory(np.asarray(trajectory, dtype=np.float64).reshape(-1, 4), opts.out / "trajectory.csv")
+    host.publish_end(stamp_s=float(t_last or 0.0), step=max(k - 1, 0), end_reason=end_reason,
+                     monitored_ratio=min(max(ratio, 0.0), 1.0))
     if rec is not None:
         rec.flush()
     node.log(f"mission {mission_id} ended: {end_reason}, monitored {ratio:.3f}")
@@ -580,4 +426,4 @@ def _mission(args, node: Node, stop: threading.Event, cfg: BridgeConfig, mission
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main(NAME, argv, configure, run)
+    return service_main(NAME, argv, configure, run, options=BridgeOptions.from_args)

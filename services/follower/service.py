@@ -13,27 +13,30 @@ from __future__ import annotations
 
 import argparse
 import threading
-import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
 from common import messages as m
+from common.keys import Keys
 from common.mission.follower_stage import FollowerStage
-from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
+from common.mission.setup import MissionSetup
+from services.checkpoint import unpack_messages
 from services.lockstep import StepJoiner
 from services.runtime import Node, Pacer
 from services.service_base import (
+    NetworkSetup,
     add_state_options,
     fetch_setup,
     last_step,
     open_service_recording,
     positive_seconds,
-    refuse_step,
     service_main,
-    state_config_from_args,
 )
+from services.service_config import ServiceConfig
+from services.step_service import StepService, run_steps
 
 NAME = "follower"
 CACHE_STEPS = 8  # commands kept to answer a resent step
@@ -53,6 +56,18 @@ def configure(p: argparse.ArgumentParser) -> None:
         help="real-time watchdog: zero velocity when the path is older than this, s",
     )
     add_state_options(p)
+
+
+@dataclass(frozen=True)
+class FollowerOptions:
+    """The follower's own options: the real-time watchdog."""
+
+    pose_timeout_s: float = 0.5  # zero velocity when the pose is older than this, seconds
+    path_timeout_s: float = 1.0  # zero velocity when the path is older than this, seconds
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> FollowerOptions:
+        return cls(pose_timeout_s=args.pose_timeout, path_timeout_s=args.path_timeout)
 
 
 class FollowerState:
@@ -85,101 +100,97 @@ class FollowerState:
         self.step(k, unpack_messages(record, self.RECORD))
 
 
-def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
-    keys = node.keys
-    net = fetch_setup(node, args.startup_timeout)
-    setup, cfg = net.setup, net.setup.cfg
-    stage = FollowerStage(
+def _stage(setup: MissionSetup) -> FollowerStage:
+    cfg = setup.cfg
+    return FollowerStage(
         setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s, safety_layer=cfg.safety_layer
     )
-    people = ("people",) if cfg.safety_layer else ()  # the tracks (obstacles), for the safety layer
-    pub_cmd = node.publisher(keys.cmd_vel, msg_type=m.CmdVel)
-    pub_preview = None if args.realtime else node.publisher(keys.cmd_preview, msg_type=m.CmdVel)
-    if args.realtime:
-        pose_rx, path_rx = node.latest(keys.pose, m.Pose), node.latest(keys.path, m.Path)
-        obs_rx = node.latest(keys.obstacle_points, m.ObstaclePoints)
-        people_rx = node.latest(keys.obstacles, m.Obstacles) if people else None
-    else:
-        joiner = StepJoiner(
+
+
+class FollowerService(StepService):
+    """The follower in lockstep: pose, path, points (and people) of step k in, cmd_vel_k out; the
+    command previewed from pose and points (cmd_preview) while the path is on the way."""
+
+    def __init__(self, setup: MissionSetup, keys: Keys) -> None:
+        self.setup = setup
+        self.refuse_key = keys.path
+        self.preview: tuple | None = None  # (step, command, undo token) of the latest preview
+        self.rec = None
+
+    def fresh(self) -> FollowerState:
+        return FollowerState(_stage(self.setup))
+
+    def declare(self, node: Node, state: FollowerState, *, realtime: bool) -> StepJoiner:
+        keys = node.keys
+        people = ("people",) if self.setup.cfg.safety_layer else ()  # the tracks, for the safety layer
+        self.pub_cmd = node.publisher(keys.cmd_vel, msg_type=m.CmdVel)
+        self.pub_preview = node.publisher(keys.cmd_preview, msg_type=m.CmdVel)
+        return StepJoiner(
             {
                 "pose": node.queue(keys.pose, m.Pose, maxlen=256),
                 "path": node.queue(keys.path, m.Path, maxlen=256),
                 "points": node.queue(keys.obstacle_points, m.ObstaclePoints, maxlen=256),
             } | {name: node.queue(keys.obstacles, m.Obstacles, maxlen=256) for name in people},
             early=("pose", "points", *people),  # before the path: the preview of the command
-            max_step=last_step(setup),
+            max_step=last_step(self.setup),
             on_reject=node.reject,
         )
-        store = open_store(state_config_from_args(args), net.mission_id, NAME, setup)
-        state, resumed = resume(store, FollowerState(stage), node.log)
-        if resumed is not None:
-            resume_joiner(joiner, resumed.last_step)
-    end = node.latest(keys.sim_status, m.MissionStatus, history=True)
-    node.announce()
 
-    if args.realtime:
-        rec = open_service_recording(args, net.mission_id, NAME, mission=cfg)
-        watch = node.watch_liveliness()  # a planner that dies (even SIGKILL) drops its token at once
-        inputs = (pose_rx, path_rx, obs_rx, people_rx)
-        _run_realtime(args, cfg.dt_s, stage, pub_cmd, inputs, watch, end, stop, rec)
-        return 0
-    rec = open_service_recording(
-        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None,
-        mission=cfg,
-    )
-    preview = None  # (step, command, undo token) of the latest preview
-    while not stop.is_set() and end.peek() is None:
-        joined = joiner.next(0.25, stop=stop)
-        if joined is None:
-            continue
-        k, msgs = joined.step, joined.msgs
-        if joined.early:  # pose and obstacle points of step k, its path still on the way
-            if preview is not None:
-                state.stage.undo(preview[2])
-            cmd, token = state.stage.preview(msgs["pose"], msgs["points"], msgs.get("people"))
-            preview = (k, cmd, token)
-            pub_preview.put(cmd)
-            continue
-        compute_s = None
-        if joined.duplicate:
-            cmd = state.cache.get(k)
-        else:
-            t0 = time.perf_counter()
-            if store is not None:  # write-ahead: the inputs of step k, before they change the state
-                store.log_step(k, pack_messages(msgs))
-            try:
-                cmd = state.step(k, msgs, preview)
-            except Exception as exc:  # a message no rule foresaw: refused, the service goes on
-                refuse_step(node, joiner, keys.path, k, f"cannot be processed ({type(exc).__name__}: {exc})")
-                preview = None
-                continue
-            preview = None
-            compute_s = time.perf_counter() - t0
-        if cmd is not None:
-            pub_cmd.put(cmd)
-            if rec is not None and not joined.duplicate:  # after publishing: off the critical path
-                _log_cmd(rec, cmd)
-        if store is not None and compute_s is not None:  # after publishing: the log already holds step k
-            store.step_done(k, compute_s, lambda: state, node.log)
-    if rec is not None:
-        rec.flush()
-    if store is not None:
-        store.close()
-    return 0
+    def early(self, state: FollowerState, joined) -> None:
+        """Pose and obstacle points of step k, its path still on the way: preview the command."""
+        msgs = joined.msgs
+        if self.preview is not None:
+            state.stage.undo(self.preview[2])
+        cmd, token = state.stage.preview(msgs["pose"], msgs["points"], msgs.get("people"))
+        self.preview = (joined.step, cmd, token)
+        self.pub_preview.put(cmd)
+
+    def step(self, state: FollowerState, k: int, msgs: dict, restored) -> m.CmdVel:
+        try:
+            return state.step(k, msgs, self.preview)
+        finally:
+            self.preview = None  # used (kept or undone), or refused with its step
+
+    def publish(self, out: m.CmdVel, *, duplicate: bool) -> None:
+        self.pub_cmd.put(out)
+
+    def open_log(self, rec, setup: MissionSetup) -> None:
+        self.rec = rec
+
+    def log(self, k: int, out: m.CmdVel) -> None:
+        _log_cmd(self.rec, out)
 
 
-def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> None:
+def run(config: ServiceConfig[FollowerOptions], node: Node, stop: threading.Event) -> int:
+    net = fetch_setup(node, config.startup_timeout_s)
+    if config.realtime:  # no steps: a command every dt_s from the newest data (and no state to keep)
+        return _run_realtime(config, node, stop, net)
+    return run_steps(FollowerService(net.setup, node.keys), config, node, stop, net)
+
+
+def _run_realtime(config: ServiceConfig[FollowerOptions], node: Node, stop: threading.Event,
+                  net: NetworkSetup) -> int:
     """A command every dt_s from the newest pose, path and obstacle points.
 
     Watchdog: zero velocity when the pose or the path is stale or the planner is not alive.
     """
-    pose_rx, path_rx, obs_rx, people_rx = inputs
+    keys, cfg, opts = node.keys, net.setup.cfg, config.options
+    stage = _stage(net.setup)
+    pub_cmd = node.publisher(keys.cmd_vel, msg_type=m.CmdVel)
+    pose_rx, path_rx = node.latest(keys.pose, m.Pose), node.latest(keys.path, m.Path)
+    obs_rx = node.latest(keys.obstacle_points, m.ObstaclePoints)
+    people_rx = node.latest(keys.obstacles, m.Obstacles) if cfg.safety_layer else None
+    end = node.latest(keys.sim_status, m.MissionStatus, history=True)
+    node.announce()
+
+    rec = open_service_recording(config, net.mission_id, mission=cfg)
+    watch = node.watch_liveliness()  # a planner that dies (even SIGKILL) drops its token at once
     empty = m.ObstaclePoints(stamp_s=0.0, step=0, points_xy=np.zeros((0, 2)))
-    pacer = Pacer(dt_s, stop)  # after a stall: the next command from the newest data, no burst
+    pacer = Pacer(cfg.dt_s, stop)  # after a stall: the next command from the newest data, no burst
     while not stop.is_set() and end.peek() is None:
         pose, path = pose_rx.peek(), path_rx.peek()
         if pose is not None:
-            stale = pose_rx.age_s() > args.pose_timeout or path_rx.age_s() > args.path_timeout
+            stale = pose_rx.age_s() > opts.pose_timeout_s or path_rx.age_s() > opts.path_timeout_s
             if path is None or stale or "planner" not in watch.alive():
                 cmd = stage.stop(pose)  # watchdog: never drive on stale data
             else:
@@ -191,6 +202,7 @@ def _run_realtime(args, dt_s, stage, pub_cmd, inputs, watch, end, stop, rec) -> 
         pacer.wait()
     if rec is not None:
         rec.flush()
+    return 0
 
 
 def _log_cmd(rec, cmd: m.CmdVel) -> None:
@@ -200,4 +212,4 @@ def _log_cmd(rec, cmd: m.CmdVel) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main(NAME, argv, configure, run)
+    return service_main(NAME, argv, configure, run, options=FollowerOptions.from_args)

@@ -11,17 +11,19 @@ from __future__ import annotations
 import argparse
 import functools
 import threading
-import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
 
 from common import messages as m
+from common.keys import Keys
 from common.message_rules import check_areas, check_observed
 from common.mission.planner_stage import PlannerOutput, PlannerStage
-from services.checkpoint import open_store, pack_messages, resume, resume_joiner, unpack_messages
+from common.mission.setup import MissionSetup
+from services.checkpoint import unpack_messages
 from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
 from services.service_base import (
@@ -30,13 +32,11 @@ from services.service_base import (
     fetch_setup,
     fetch_snapshot,
     last_step,
-    open_service_recording,
-    refuse_step,
     serve_observed,
     service_main,
-    stamp_guard,
-    state_config_from_args,
 )
+from services.service_config import ServiceConfig
+from services.step_service import StepService, run_steps
 
 NAME = "planner"
 CACHE_STEPS = 8  # outputs kept to answer a resent step
@@ -54,6 +54,18 @@ def configure(p: argparse.ArgumentParser) -> None:
         help="log the observed / unseen / discarded cells every N steps (a class image)",
     )
     add_state_options(p)
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """The planner's own options."""
+
+    figure: Path | None = None  # the end-of-mission picture goes here (None: none)
+    observed_every: int = 10  # record the observed / unseen / discarded cells every N steps
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> PlannerOptions:
+        return cls(figure=args.figure, observed_every=args.observed_every)
 
 
 class PlannerState:
@@ -93,139 +105,128 @@ class PlannerState:
         self.step(k, msgs, msgs.get("restored"))
 
 
-def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
-    keys = node.keys
-    net = fetch_setup(node, args.startup_timeout)
-    setup = net.setup
-    store = open_store(state_config_from_args(args), net.mission_id, NAME, setup)
-    stage = PlannerStage(setup.plan, setup.target, setup.cfg, visibility_range_m=setup.visibility_range_m)
-    fresh = PlannerState(stage, _Trace() if args.figure is not None else None)
-    state, resumed = resume(store, fresh, node.log)
-    stage = state.stage
-    lock = threading.Lock()  # the queryable runs on zenoh's thread, the update on ours
-    serve_observed(node, stage.observed, lock, state.last)
-    pub_goal = node.publisher(keys.goal, msg_type=m.Goal)
-    pub_path = node.publisher(keys.path, msg_type=m.Path)
-    pub_status = node.publisher(keys.mission_status, msg_type=m.MissionStatus)
-    shape = tuple(setup.plan.grid.shape)  # indices of the messages must lie in the map
-    observed_q = node.queue(keys.observed, m.ObservedDelta, maxlen=4096,
-                            check=functools.partial(check_observed, shape=shape))
-    areas_check = functools.partial(check_areas, shape=shape)
-    if args.realtime:  # newest pose / obstacles / areas, every observed delta (none may be lost)
-        inputs = NewestInputs(
-            {
-                "areas": node.latest(keys.dynamic_areas, m.DynamicAreas, check=areas_check),
-                "pose": node.latest(keys.pose, m.Pose),
-                "obstacles": node.latest(keys.obstacles, m.Obstacles),
-            },
-            trigger="areas",
-        )
-    else:
-        inputs = StepJoiner(
+_RECORDED = ("pose", "obstacles", "areas", "observed")  # the inputs of a step, as logged
+
+
+class PlannerService(StepService):
+    """The planner as a step service: pose, obstacles, areas and cells of step k in; path, status
+    and goal out."""
+
+    stamp_input = "areas"  # the areas' stamps (perception's scans) never go back
+    asks_peers = True  # a late or restarted planner without stored state asks the perception
+
+    def __init__(self, setup: MissionSetup, keys: Keys, options: PlannerOptions) -> None:
+        self.setup, self.options = setup, options
+        self.stamp_key, self.refuse_key = keys.dynamic_areas, keys.pose
+        self.lock = threading.Lock()  # the queryable runs on zenoh's thread, the update on ours
+        self.node: Node | None = None
+        self.stage: PlannerStage | None = None  # the state's stage, once declared
+        self.realtime = False
+        self.logger = None
+
+    def fresh(self) -> PlannerState:
+        setup = self.setup
+        stage = PlannerStage(setup.plan, setup.target, setup.cfg, visibility_range_m=setup.visibility_range_m)
+        return PlannerState(stage, _Trace() if self.options.figure is not None else None)
+
+    def declare(self, node: Node, state: PlannerState, *, realtime: bool):
+        keys = node.keys
+        self.node, self.realtime, self.stage = node, realtime, state.stage
+        serve_observed(node, state.stage.observed, self.lock, state.last)
+        self.pub_goal = node.publisher(keys.goal, msg_type=m.Goal)
+        self.pub_path = node.publisher(keys.path, msg_type=m.Path)
+        self.pub_status = node.publisher(keys.mission_status, msg_type=m.MissionStatus)
+        shape = tuple(self.setup.plan.grid.shape)  # indices of the messages must lie in the map
+        self.observed_q = node.queue(keys.observed, m.ObservedDelta, maxlen=4096,
+                                     check=functools.partial(check_observed, shape=shape))
+        areas_check = functools.partial(check_areas, shape=shape)
+        if realtime:  # newest pose / obstacles / areas, every observed delta (none may be lost)
+            return NewestInputs(
+                {
+                    "areas": node.latest(keys.dynamic_areas, m.DynamicAreas, check=areas_check),
+                    "pose": node.latest(keys.pose, m.Pose),
+                    "obstacles": node.latest(keys.obstacles, m.Obstacles),
+                },
+                trigger="areas",
+            )
+        return StepJoiner(
             {
                 "pose": node.queue(keys.pose, m.Pose, maxlen=256),
                 "obstacles": node.queue(keys.obstacles, m.Obstacles, maxlen=256),
                 "areas": node.queue(keys.dynamic_areas, m.DynamicAreas, maxlen=256, check=areas_check),
-                "observed": observed_q,
+                "observed": self.observed_q,
             },
-            max_step=last_step(setup),
+            max_step=last_step(self.setup),
             on_reject=node.reject,
         )
-        if resumed is not None:
-            resume_joiner(inputs, resumed.last_step)
-    end = node.latest(keys.sim_status, m.MissionStatus, history=True)
-    node.announce()
 
-    log = None
-    rec = open_service_recording(
-        args, net.mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None,
-        mission=setup.cfg,
-    )
-    if rec is not None:
-        from services.viz.rerun_log import MissionLogger, cell_classes
+    def resume_stamp(self, state: PlannerState) -> float | None:
+        return state.last["stamp_s"] if state.last["step"] >= 0 else None
 
-        log = MissionLogger(rec, setup.scenario.grid)
-        log.log_map(setup.plan)
-    ask_peers = resumed is None  # a late or restarted planner without stored state asks the perception
-    stamps = stamp_guard(args)  # the areas' stamps (perception's scans) never go back
-    if state.last["step"] >= 0:
-        stamps.accept(state.last["stamp_s"], time.monotonic())
-
-    while not stop.is_set() and end.peek() is None:
-        joined = inputs.next(0.25, stop=stop)
-        if joined is None:
-            continue
-        k, msgs = joined.step, joined.msgs
-        if not joined.duplicate:
-            why = stamps.why_not(msgs["areas"].stamp_s, time.monotonic())
-            if why is not None:
-                refuse_step(node, inputs, keys.dynamic_areas, k, why)
-                continue
-        restored = None
-        if ask_peers and not joined.duplicate:  # first step: every peer's queryable is declared by then
-            ask_peers = False
-            restored = fetch_snapshot(node, stage.observed.target.shape, timeout_s=1.0)
-        if args.realtime:
-            deltas = observed_q.drain()
-            arriving = sum(int(d.cells_flat.size) for d in deltas)
-            if deltas and stage.observed.observed_count + arriving < deltas[-1].observed_count - 50:
-                # real time: some deltas were lost (e.g. sent before this subscription was known);
-                # resynchronise from the perception's snapshot
-                restored = fetch_snapshot(node, stage.observed.target.shape, timeout_s=0.5) or restored
-            msgs["observed"] = (
-                stage.merge_observed(deltas)
-                if deltas
-                else m.ObservedDelta(
-                    stamp_s=msgs["areas"].stamp_s,
-                    step=k,
-                    cells_flat=np.zeros(0, np.int64),
-                    discarded_flat=np.zeros(0, np.int64),
-                    observed_count=0,
-                    target_count=0,
-                )
+    def gather(self, state: PlannerState, joined, restored):
+        """Real time: this step's observed cells are every delta that came since the last step."""
+        if not self.realtime:
+            return restored
+        k, msgs, stage = joined.step, joined.msgs, state.stage
+        deltas = self.observed_q.drain()
+        arriving = sum(int(d.cells_flat.size) for d in deltas)
+        if deltas and stage.observed.observed_count + arriving < deltas[-1].observed_count - 50:
+            # real time: some deltas were lost (e.g. sent before this subscription was known);
+            # resynchronise from the perception's snapshot
+            restored = fetch_snapshot(self.node, stage.observed.target.shape, timeout_s=0.5) or restored
+        msgs["observed"] = (
+            stage.merge_observed(deltas)
+            if deltas
+            else m.ObservedDelta(
+                stamp_s=msgs["areas"].stamp_s,
+                step=k,
+                cells_flat=np.zeros(0, np.int64),
+                discarded_flat=np.zeros(0, np.int64),
+                observed_count=0,
+                target_count=0,
             )
-        compute_s = None
-        if joined.duplicate:
-            out = state.cache.get(k)
-        else:
-            t0 = time.perf_counter()
-            if store is not None:  # write-ahead: what enters the state at step k, before it does
-                logged = {name: msgs[name] for name in ("pose", "obstacles", "areas", "observed")}
-                if restored is not None:
-                    logged["restored"] = restored
-                store.log_step(k, pack_messages(logged))
-            try:
-                with lock:
-                    out = state.step(k, msgs, restored)
-            except Exception as exc:  # a message no rule foresaw: refused, the service goes on
-                refuse_step(node, inputs, keys.pose, k, f"cannot be processed ({type(exc).__name__}: {exc})")
-                continue
-            stamps.accept(msgs["areas"].stamp_s, time.monotonic())
-            compute_s = time.perf_counter() - t0
-            if restored is not None and state.restored_cells:
-                n = state.restored_cells
-                node.log(f"restored {n} observed cells from the snapshot of step {restored.step}")
-        if out is None:
-            continue
-        pub_path.put(out.path)  # the follower's input first; the recording after publishing
-        pub_status.put(out.status)
-        pub_goal.put(out.goal)
-        if log is not None and not joined.duplicate:
-            log.set_time(k, out.status.stamp_s)
-            log.log_planner(out.goal, out.path, out.status)
-            if k % args.observed_every == 0:
-                obs = stage.observed
-                log.log_cells(cell_classes(obs.target, obs.observed, obs.discarded))
-        if store is not None and compute_s is not None:  # after publishing: the log already holds step k
-            store.step_done(k, compute_s, lambda: state, node.log)
-    if rec is not None:
-        rec.flush()
-    if store is not None:
-        store.close()
-    if state.trace is not None:
-        final = end.peek()  # the simulator's end of the mission (its state is the end reason)
-        state.trace.draw(setup, stage, args.figure, collided=final is not None and final.state == "collision")
-    return 0
+        )
+        return restored
+
+    def record(self, msgs: dict, restored) -> dict:
+        logged = {name: msgs[name] for name in _RECORDED}
+        if restored is not None:
+            logged["restored"] = restored
+        return logged
+
+    def step(self, state: PlannerState, k: int, msgs: dict, restored) -> PlannerOutput:
+        with self.lock:
+            return state.step(k, msgs, restored)
+
+    def publish(self, out: PlannerOutput, *, duplicate: bool) -> None:
+        self.pub_path.put(out.path)  # the follower's input first; the recording after publishing
+        self.pub_status.put(out.status)
+        self.pub_goal.put(out.goal)
+
+    def open_log(self, rec, setup: MissionSetup) -> None:
+        from services.viz.rerun_log import MissionLogger
+
+        self.logger = MissionLogger(rec, setup.scenario.grid)
+        self.logger.log_map(setup.plan)
+
+    def log(self, k: int, out: PlannerOutput) -> None:
+        self.logger.set_time(k, out.status.stamp_s)
+        self.logger.log_planner(out.goal, out.path, out.status)
+        if k % self.options.observed_every == 0:
+            from services.viz.rerun_log import cell_classes
+
+            obs = self.stage.observed
+            self.logger.log_cells(cell_classes(obs.target, obs.observed, obs.discarded))
+
+    def finish(self, state: PlannerState, end: m.MissionStatus | None) -> None:
+        if state.trace is not None:  # the simulator's end of the mission (its state is the end reason)
+            collided = end is not None and end.state == "collision"
+            state.trace.draw(self.setup, state.stage, self.options.figure, collided=collided)
+
+
+def run(config: ServiceConfig[PlannerOptions], node: Node, stop: threading.Event) -> int:
+    net = fetch_setup(node, config.startup_timeout_s)
+    return run_steps(PlannerService(net.setup, node.keys, config.options), config, node, stop, net)
 
 
 class _Trace:
@@ -262,4 +263,4 @@ class _Trace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main(NAME, argv, configure, run)
+    return service_main(NAME, argv, configure, run, options=PlannerOptions.from_args)

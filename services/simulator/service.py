@@ -19,10 +19,13 @@ import threading
 import time
 import uuid
 from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import ClassVar
 
 from common import messages as m
 from common.errors import UserInputError
+from common.mission.config import MissionConfig
 from common.mission.setup import resolve_config, setup_from_grid
 from common.mission.sim_side import SimulationSide, StepPreview
 from common.mission.summary import build_summary
@@ -36,24 +39,23 @@ from services.checkpoint import (
     write_marker,
 )
 from services.lockstep import StepJoiner
+from services.mission_host import MissionHost
+from services.output_files import check_writable, write_summary, write_trajectory
 from services.runtime import Node, Pacer
 from services.service_base import (
     add_state_options,
     last_step,
-    map_msg,
     open_service_recording,
     positive_seconds,
     service_main,
-    state_config_from_args,
 )
+from services.service_config import ServiceConfig
 
 NAME = "simulator"
 PLANNING_SIDE = ("perception", "planner", "follower")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    from pathlib import Path
-
     from services.mission_options import add_mission_options
 
     add_mission_options(p)
@@ -89,6 +91,31 @@ def configure(p: argparse.ArgumentParser) -> None:
     add_state_options(p)
 
 
+@dataclass(frozen=True)
+class SimulatorOptions:
+    """The simulator's own options: the mission it owns, and how it drives the steps."""
+
+    mission: MissionConfig = field(default_factory=MissionConfig)  # the mission options, unresolved
+    out: Path = Path("out/up")  # folder of summary.json and trajectory.csv
+    mission_id: str | None = None  # the mission id every process shares (None: a new one)
+    resume: bool = False  # with --state-dir: resume the last mission instead of starting a new one
+    wait_for: tuple[str, ...] = PLANNING_SIDE  # services that must be alive before the first step
+    resend_s: float = 2.0  # a step with no answer after this long is published again, seconds
+    cmd_timeout_s: float = 0.5  # real time: the robot stops when no command came for this long, s
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> SimulatorOptions:
+        """The options; the output folder is checked first (before the mission, not after it)."""
+        from services.mission_options import mission_config_from_args
+
+        check_writable(args.out, "output folder")
+        return cls(
+            mission=mission_config_from_args(args), out=args.out, mission_id=args.mission_id,
+            resume=bool(args.resume), wait_for=tuple(s for s in args.wait_for.split(",") if s),
+            resend_s=args.resend, cmd_timeout_s=args.cmd_timeout,
+        )
+
+
 class SimulatorState:
     """What the simulator holds between steps: the world and the planning times seen so far."""
 
@@ -114,36 +141,26 @@ class SimulatorState:
         self.step(msgs["cmd"], msgs["status"], record.get("planning", ()))
 
 
-def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
-    from services.mission_cmd import write_summary, write_trajectory
-    from services.mission_options import mission_config_from_args
-    from services.output_files import check_writable
-
-    keys = node.keys
-    check_writable(args.out, "output folder")  # before the mission, not after it
-    resolved, scenario = resolve_config(mission_config_from_args(args))
+def run(config: ServiceConfig[SimulatorOptions], node: Node, stop: threading.Event) -> int:
+    opts = config.options
+    resolved, scenario = resolve_config(opts.mission)
     setup = setup_from_grid(resolved, scenario.grid, scenario=scenario)
-    choice = choose_mission(args.state_dir, args.mission_id, resume=args.resume,
+    state_dir = config.state_dir
+    choice = choose_mission(state_dir, opts.mission_id, resume=opts.resume,
                             new_id=lambda: uuid.uuid4().hex[:12])
     mission_id = choice.mission_id
-    store = open_store(state_config_from_args(args), mission_id, NAME, setup)
+    store = open_store(config.state, mission_id, NAME, setup)
     if store is not None:
-        node.log(f"{choice.why}; state in {args.state_dir / mission_id}")
+        node.log(f"{choice.why}; state in {state_dir / mission_id}")
     state, resumed = resume(store, SimulatorState(SimulationSide(setup)), node.log)
-    if args.state_dir is not None:  # a crash from here on leaves it "running": a restart resumes it
-        write_marker(args.state_dir, mission_id, "running")
+    if state_dir is not None:  # a crash from here on leaves it "running": a restart resumes it
+        write_marker(state_dir, mission_id, "running")
     side = state.side
-    cfg_msg = m.MissionConfigMsg(mission_id=mission_id, config_json=resolved.to_json())
-    the_map = map_msg(scenario.grid)
-    node.queryable(keys.mission_config, lambda: cfg_msg)
-    node.queryable(keys.map, lambda: the_map)
-    pub_clock = node.publisher(keys.clock, msg_type=m.Clock)
-    pub_pose = node.publisher(keys.pose, msg_type=m.Pose)
-    pub_scan = node.publisher(keys.scan, msg_type=m.Scan)
-    pub_end = node.publisher(keys.sim_status, msg_type=m.MissionStatus, history=1)
+    host = MissionHost(node, mission_id, resolved, scenario.grid)
+    keys = node.keys
     status_q = node.queue(keys.mission_status, m.MissionStatus, maxlen=256)
     joiner = newest = None
-    if args.realtime:
+    if config.realtime:
         newest = (
             node.latest(keys.cmd_vel, m.CmdVel),
             status_q,  # every status: the newest ends the mission, each replanning one has its time
@@ -165,8 +182,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
 
     log = None
     rec = open_service_recording(
-        args, mission_id, NAME, resumed_at=resumed.last_step if resumed is not None else None,
-        mission=resolved,
+        config, mission_id, resumed_at=resumed.last_step if resumed is not None else None, mission=resolved,
     )
     if rec is not None:
         from services.viz.rerun_log import MissionLogger
@@ -175,11 +191,12 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         log.log_map()
 
     node.announce()
-    required = {s for s in args.wait_for.split(",") if s}
+    required = set(opts.wait_for)
     watch = node.watch_liveliness()
-    if not watch.wait_for(lambda alive: required <= alive, timeout_s=args.startup_timeout):
+    timeout_s = config.startup_timeout_s
+    if not watch.wait_for(lambda alive: required <= alive, timeout_s=timeout_s):
         missing = sorted(required - watch.alive())
-        raise UserInputError(f"services not alive after {args.startup_timeout:.0f} s: {', '.join(missing)}")
+        raise UserInputError(f"services not alive after {timeout_s:.0f} s: {', '.join(missing)}")
     node.log(f"mission {mission_id}: {scenario.name}, {setup.n_people} people, start {resolved.start}")
 
     wall0 = time.perf_counter()
@@ -189,10 +206,10 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     else:
         wall_before_s = max(0.0, time.time() - state.started_unix_s)
     steps = _Steps(state, store, node.log)
-    if args.realtime:
-        _run_realtime(args, side, newest, (pub_clock, pub_pose, pub_scan), steps, log, stop, node.log)
+    if config.realtime:
+        _run_realtime(opts, side, newest, host, steps, log, stop, node.log)
     else:
-        _run_lockstep(args, side, (pub_clock, pub_pose, pub_scan), joiner, steps, log, watch, stop)
+        _run_lockstep(config, side, host, joiner, steps, log, watch, stop)
 
     summary = build_summary(
         side,
@@ -201,17 +218,10 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         strategy=resolved.strategy,
         mission_id=mission_id,
     )
-    write_trajectory(side.trajectory_array(), args.out / "trajectory.csv")
-    write_summary(summary, args.out)  # last: a summary.json means the trajectory is there too
-    pub_end.put(
-        m.MissionStatus(
-            stamp_s=side.sim.time_s,
-            step=side.sim.step_index,
-            state=summary["end_reason"],
-            monitored_ratio=summary["monitored_ratio"],
-            detail=f"mission {mission_id} ended",
-        )
-    )
+    write_trajectory(side.trajectory_array(), opts.out / "trajectory.csv")
+    write_summary(summary, opts.out)  # last: a summary.json means the trajectory is there too
+    host.publish_end(stamp_s=side.sim.time_s, step=side.sim.step_index, end_reason=summary["end_reason"],
+                     monitored_ratio=summary["monitored_ratio"])
     if log is not None:
         log.set_time(side.sim.step_index, side.sim.time_s)
         log.log_end(summary)
@@ -219,8 +229,8 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
         rec.flush()
     if store is not None:
         store.close()
-    if args.state_dir is not None:
-        write_marker(args.state_dir, mission_id, "ended", summary["end_reason"])
+    if state_dir is not None:
+        write_marker(state_dir, mission_id, "ended", summary["end_reason"])
     node.log(
         f"mission {mission_id} ended: {summary['end_reason']}, monitored {summary['monitored_ratio']:.3f}"
     )
@@ -260,9 +270,11 @@ def _log_sensed(log, side: SimulationSide, sensed, robot_radius_m: float) -> Non
     log.log_clearance(side.sim.person_clearance_m())
 
 
-def _run_lockstep(args, side: SimulationSide, pubs, joiner, steps: _Steps, log, watch, stop) -> None:
-    """Step k+1 starts only once the command and the status of step k have arrived."""
-    pub_clock, pub_pose, pub_scan = pubs
+def _run_lockstep(config: ServiceConfig[SimulatorOptions], side: SimulationSide, host: MissionHost,
+                  joiner: StepJoiner, steps: _Steps, log, watch, stop) -> None:
+    """Step k+1 starts only once the command and the status of step k have arrived; a step with no
+    answer within ``resend_s`` is published again (each stage answers a repeat from its cache)."""
+    resend_s, step_timeout_s = config.options.resend_s, config.step_timeout_s
     radius = side.setup.cfg.robot.radius_m
     while side.end_reason is None:
         if stop.is_set():
@@ -270,13 +282,13 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, steps: _Steps, log, 
             break
         sensed = side.sense()
         k = sensed.pose.step
-        _publish(pub_clock, pub_pose, pub_scan, sensed)
+        host.publish_step(sensed.scan, sensed.pose, sensed.clock)
         _log_sensed(log, side, sensed, radius)
         side.sim.prepare_step()  # while the planning side computes step k's command
         waited = 0.0
         preview = None
         while True:
-            joined = joiner.next(args.resend, stop=stop)
+            joined = joiner.next(resend_s, stop=stop)
             if joined is not None and joined.early:
                 if joined.step == k:  # the follower's preview of the command: compute step k+1 now
                     preview = side.preview(joined.msgs["preview"])
@@ -284,13 +296,13 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, steps: _Steps, log, 
             if joined is None:
                 if stop.is_set():
                     break
-                waited += args.resend
-                if waited >= args.step_timeout:
+                waited += resend_s
+                if waited >= step_timeout_s:
                     alive = ", ".join(sorted(watch.alive())) or "none"
                     raise UserInputError(
-                        f"no answer for step {k} within {args.step_timeout:.0f} s (alive: {alive})"
+                        f"no answer for step {k} within {step_timeout_s:.0f} s (alive: {alive})"
                     )
-                _publish(pub_clock, pub_pose, pub_scan, sensed)
+                host.publish_step(sensed.scan, sensed.pose, sensed.clock)
                 continue
             if joined.step == k:
                 break
@@ -302,9 +314,9 @@ def _run_lockstep(args, side: SimulationSide, pubs, joiner, steps: _Steps, log, 
         steps.apply(k, joined.msgs["cmd"], status, planning, preview)
 
 
-def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, stop, log_line) -> None:
+def _run_realtime(opts: SimulatorOptions, side: SimulationSide, newest, host: MissionHost, steps: _Steps,
+                  log, stop, log_line) -> None:
     """The world runs at wall-clock speed on the newest command; no command for a while = stop."""
-    pub_clock, pub_pose, pub_scan = pubs
     cmd_rx, status_q = newest
     dt = side.setup.cfg.dt_s
     radius = side.setup.cfg.robot.radius_m
@@ -315,14 +327,14 @@ def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, 
             side.end_reason = "stopped"
             break
         sensed = side.sense()
-        _publish(pub_clock, pub_pose, pub_scan, sensed)
+        host.publish_step(sensed.scan, sensed.pose, sensed.clock)
         _log_sensed(log, side, sensed, radius)
         skipped = pacer.wait()  # the simulated clock runs at wall speed, and never catches up
         if skipped:
             log_line(f"fell behind the wall clock by {skipped} steps ({skipped * dt:.1f} s); not running "
                      "them: the simulated time goes on from here")
         cmd = cmd_rx.peek()
-        if cmd is None or cmd_rx.age_s() > args.cmd_timeout:  # watchdog: commands stopped
+        if cmd is None or cmd_rx.age_s() > opts.cmd_timeout_s:  # watchdog: commands stopped
             cmd = m.CmdVel(stamp_s=sensed.pose.stamp_s, step=sensed.pose.step, v_mps=0.0, w_rps=0.0)
         arrived = status_q.drain()
         planning = [(s.step, s.planning_ms) for s in arrived if s.replanned]
@@ -338,11 +350,5 @@ def _run_realtime(args, side: SimulationSide, newest, pubs, steps: _Steps, log, 
         steps.apply(sensed.pose.step, cmd, status, planning)
 
 
-def _publish(pub_clock, pub_pose, pub_scan, sensed) -> None:
-    pub_scan.put(sensed.scan)  # first: perception's only input (it carries the pose)
-    pub_pose.put(sensed.pose)
-    pub_clock.put(sensed.clock)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    return service_main(NAME, argv, configure, run)
+    return service_main(NAME, argv, configure, run, options=SimulatorOptions.from_args)
