@@ -109,13 +109,36 @@ def test_no_import_circle_in_common_and_services():
     assert not found, "import circles:\n" + "\n".join(" <-> ".join(c) for c in found)
 
 
-def test_no_process_imports_the_command_line():
-    """The processes (simulator, bridge, ...) take the mission options from `services.mission_options`,
-    not from the `mada` CLI module."""
+PROCESSES = ("services.simulator", "services.bridge", "services.planner", "services.perception",
+             "services.follower")
+COMMANDS = ("services.cli", "services.launcher", "services.mission_cmd", "services.sweep", "services.bench")
+
+
+def _graph() -> dict[str, set[str]]:
     files = module_files()
     known = set(files)
-    for name, path in files.items():
-        processes = ("services.simulator", "services.bridge", "services.planner", "services.perception",
-                     "services.follower")
-        if name.startswith(processes):
-            assert "services.cli" not in imports_of(name, path, known), name
+    return {name: imports_of(name, path, known) for name, path in files.items()}
+
+
+def test_no_process_imports_the_command_line():
+    """The processes (simulator, bridge, ...) take the mission options from `services.mission_options`
+    and write their outputs with `services.output_files`; no process imports a `mada` command module
+    (the CLI, `mada up`, `mada mission`, `mada sweep`, `mada bench`)."""
+    graph = _graph()
+    processes = [name for name in graph if name.startswith(PROCESSES)]
+    assert len(processes) >= 10  # every module of the five process folders
+    for name in processes:
+        assert not graph[name] & set(COMMANDS), (name, sorted(graph[name] & set(COMMANDS)))
+
+
+def test_the_shared_skeleton_imports_no_process():
+    """`step_service` (the template), `mission_host`, `service_config` and `service_base` sit below the
+    processes: they import none of them (so a process module never pulls in another)."""
+    graph = _graph()
+    for name in ("services.step_service", "services.mission_host", "services.service_config",
+                 "services.service_base", "services.checkpoint", "services.lockstep"):
+        assert not {t for t in graph[name] if t.startswith(PROCESSES)}, name
+    for name in ("services.perception.service", "services.planner.service", "services.follower.service"):
+        assert "services.step_service" in graph[name], name
+    for name in ("services.simulator.service", "services.bridge.service"):
+        assert "services.mission_host" in graph[name], name
