@@ -191,3 +191,28 @@ def test_with_a_person_near_the_followers_own_command_into_a_wall_is_replaced():
         x, y, yaw = (float(a) for a in integrate_arc(x, y, yaw, v, w, DT))
         p = p + np.array([-0.3, 0.0]) * DT
         assert not discs_hit_blocked(field, np.array([[x, y]]), ROBOT.radius_m)[0]
+
+
+def test_with_no_person_in_sight_a_command_into_a_wall_is_replaced_too():
+    # the follower tracks a path that passes 2 cm from a wall's corner and cuts it (small, 25 slow
+    # people, seed 0, 282 s, with the cosine follower): no person near, so before the layer let it
+    # through. Now it vets any command that moves, against walls and scan returns.
+    plan = room(wall_row=2)  # the wall's edge at y = 0.3 m
+    layer = SafetyLayer(plan.grid, plan.d_so_m, ROBOT)
+    pose = Pose2D(6.0, 0.56, -math.pi / 2)  # 0.06 m of clearance, facing the wall
+    none = TrackedPeople.empty()
+    into_wall = (0.5, 0.0)
+    cmd = layer.filter(pose=pose, velocity=(0.3, 0.0), command=into_wall, people=none,
+                       obstacle_points_xy=np.zeros((0, 2)), dt_s=DT)
+    assert cmd != into_wall and cmd[0] < 0.3  # it brakes (and may turn) instead
+    field = BlockedField.from_grid(plan.grid)
+    x, y, yaw, v, w = pose.x_m, pose.y_m, pose.yaw_rad, 0.3, 0.0
+    for _ in range(20):  # driven for 2 s with the follower insisting: never in the wall
+        c = layer.filter(pose=Pose2D(x, y, yaw), velocity=(v, w), command=into_wall, people=none,
+                         obstacle_points_xy=np.zeros((0, 2)), dt_s=DT)
+        v, w = limit_command(c[0], c[1], v_now_mps=v, w_now_rps=w, robot=ROBOT, dt_s=DT)
+        x, y, yaw = (float(a) for a in integrate_arc(x, y, yaw, v, w, DT))
+        assert not discs_hit_blocked(field, np.array([[x, y]]), ROBOT.radius_m)[0]
+    # in the open (no wall or return within a second's reach) the command is passed as it is
+    assert layer.filter(pose=Pose2D(6.0, 3.0, 0.0), velocity=(0.5, 0.0), command=(0.5, 0.1), people=none,
+                        obstacle_points_xy=np.zeros((0, 2)), dt_s=DT) == (0.5, 0.1)

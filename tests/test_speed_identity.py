@@ -52,8 +52,8 @@ PINNED = {
     ),
     "small_seed1_60s": (
         dict(map="small", obstacles=25, seed=1, max_time_s=60.0),
-        dict(monitored_ratio=0.275298, path_length_m=25.4154, steps=600, end_reason="timeout"),
-        "002a3739c01939972df8394da82636f9802a465753b540e223316212cb6e26f5",
+        dict(monitored_ratio=0.273809, path_length_m=25.4184, steps=600, end_reason="timeout"),
+        "caa9cea766976584231541c59c03f650cf365b111b2412e93c81162e2503b277",
     ),
     "large_seed1_40s": (  # the exact planner: the corridor is the one approximation (test below)
         dict(map="large", seed=1, max_time_s=40.0),

@@ -30,7 +30,12 @@ keeps out of that person's way and is nearest to the follower's. A truncated vel
   - ``w_nominal`` x (its difference to the follower's command): it gets well clear (the cap above
   the margin is the hysteresis: the follower takes over again only once it is), with the least
   change; the follower's command stays a candidate. The first step of the chosen target within
-  the limits is the command; the follower itself resumes the path once its own command is safe.
+  the limits is the command; the follower itself resumes the path once its own command is safe;
+- walls and returns with no person near (a collision monitor): a command that moves is still
+  vetted by the static check (skipped, exactly, when no wall or return lies within what the robot
+  covers in ``static_check_s``); one that fails it is replaced the same way, by the admissible
+  candidate nearest to it. A path can pass a wall's corner at the C-space boundary, and any
+  tracking error then touches it (`small`, 25 slow people, seed 0, 282 s).
 
 Why not Nav2's collision monitor: its actions (stop, slowdown, limit, approach: slow down so that
 the time before collision stays above a bound) only ever scale the command down; a robot stopped in
@@ -164,12 +169,13 @@ class SafetyLayer:
         return p[keep], v[keep], r[keep]
 
     def rollout(self, pose: Pose2D, velocity: tuple[float, float], targets: np.ndarray,
-                tree: cKDTree | None) -> tuple[np.ndarray, np.ndarray]:
+                tree: cKDTree | None, *, static_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Robot positions [C, T, 2] under each target (v, w) with the limits, and which candidates
         pass the static check (bool [C]). After ``static_check_s`` a rollout stops where it would
-        touch a wall or a scan return."""
+        touch a wall or a scan return. ``static_only``: the first ``static_check_s`` only (T shorter)."""
         c, rb = self._cfg, self._robot
         n = targets.shape[0]
+        n_steps = self._n_static if static_only else self._n_steps
         x = np.full(n, pose.x_m)
         y = np.full(n, pose.y_m)
         th = np.full(n, pose.yaw_rad)
@@ -182,8 +188,8 @@ class SafetyLayer:
         wall_floor = min(c.wall_margin_m, wall_now) - 1e-9
         obs_now = math.inf if tree is None else float(tree.query(here)[0][0]) - R
         obs_floor = min(c.obstacle_margin_m, obs_now) - 1e-9
-        out = np.zeros((n, self._n_steps, 2))
-        for k in range(self._n_steps):  # the dynamics: cheap, sequential in time
+        out = np.zeros((n, n_steps, 2))
+        for k in range(n_steps):  # the dynamics: cheap, sequential in time
             v = np.clip(targets[:, 0], v - rb.brake_mps2 * dt, v + rb.accel_mps2 * dt)
             v = np.clip(v, 0.0, rb.v_max_mps)
             w = np.clip(targets[:, 1], w - rb.alpha_rps2 * dt, w + rb.alpha_rps2 * dt)
@@ -199,17 +205,30 @@ class SafetyLayer:
         bad = wall_distance_m(self._grid, self._d_so, flat) - R < wall_floor
         if tree is not None:
             bad |= tree.query(flat)[0] - R < obs_floor
-        bad = bad.reshape(n, self._n_steps)
+        bad = bad.reshape(n, n_steps)
         ok = ~bad[:, : self._n_static].any(axis=1)
         hit = bad.any(axis=1)
         if hit.any():  # the robot stops where it would touch: the rest of the rollout stays there
             first = np.argmax(bad, axis=1)
-            steps = np.arange(self._n_steps)[None, :]
+            steps = np.arange(n_steps)[None, :]
             keep = np.concatenate([here.repeat(n, axis=0)[:, None, :], out], axis=1)  # [n, T + 1, 2]
             last_good = keep[np.arange(n), first]  # the position before the first bad step
             stay = hit[:, None] & (steps >= first[:, None])
             out = np.where(stay[..., None], last_good[:, None, :], out)
         return out, ok
+
+    def _far_from_statics(self, pose: Pose2D, obs: np.ndarray) -> bool:
+        """No wall and no scan return within what the robot can cover in ``static_check_s`` (plus
+        the margins): the static check of any command passes (exact: v <= v_max)."""
+        c, R = self._cfg, self._robot.radius_m
+        reach = self._robot.v_max_mps * c.static_check_s
+        here = np.array([[pose.x_m, pose.y_m]])
+        if float(wall_distance_m(self._grid, self._d_so, here)[0]) - R <= reach + c.wall_margin_m:
+            return False
+        if obs.shape[0] == 0:
+            return True
+        near = float(np.min(np.hypot(obs[:, 0] - pose.x_m, obs[:, 1] - pose.y_m))) - R
+        return near > reach + c.obstacle_margin_m
 
     def clearance_m(
         self, robot_xy: np.ndarray, people: tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -239,11 +258,13 @@ class SafetyLayer:
         self.last_evading = False
         self.last_clearance_m = math.inf
         moving = self.near(pose, self.moving(people))
-        if moving[0].shape[0] == 0:
-            return command
         obs = np.asarray(obstacle_points_xy, dtype=np.float64).reshape(-1, 2)
+        if moving[0].shape[0] == 0 and (float(command[0]) <= 0.0 or self._far_from_statics(pose, obs)):
+            return command  # no person near, and braking or turning, or no wall or return in reach
         tree = cKDTree(obs) if obs.shape[0] else None
         nominal = np.array([[float(command[0]), float(command[1])]])
+        if moving[0].shape[0] == 0 and self.rollout(pose, velocity, nominal, tree, static_only=True)[1][0]:
+            return command  # no person near and the command keeps off walls and returns
         pts0, ok0 = self.rollout(pose, velocity, nominal, tree)
         clear0 = float(self.clearance_m(pts0, moving)[0])
         self.last_clearance_m = clear0
