@@ -51,13 +51,10 @@ fsynced: a power cut may lose the last steps.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import hmac
-import io
 import math
 import os
-import pickle
 import struct
 import zlib
 from collections.abc import Callable, Mapping
@@ -68,17 +65,19 @@ from typing import Any
 import msgpack
 
 from common import messages as m
+from common import state_codec as sc
 from common.errors import UserInputError
 
-FORMAT = 2
+FORMAT = 2  # of the step log (and of the state files' header)
+SNAP_FORMAT = 3  # of the snapshot: 2 was a pickle, 3 the msgpack of `state()` dicts
 _MAGIC = b"MADAWAL2"
-_SNAP_MAGIC = b"MADASNP2"
+_SNAP_MAGIC = b"MADASNP3"
+_OLD_SNAP_MAGICS = (b"MADASNP2",)  # pickled snapshots: refused, never read
 _REC = struct.Struct("<IIqI")  # payload length, CRC-32 of the payload, step, CRC-32 of the first 16 bytes
 _LEN = struct.Struct("<I")
 _BASE_STEP = -2  # the record naming the snapshot a log continues
 _KEY_BYTES = 32
 KEY_ENV = "MADA_STATE_KEY_FILE"
-_SCALARS = (int, float, str, bytes, bool, type(None))
 
 
 @dataclass(frozen=True)
@@ -101,7 +100,7 @@ class StateConfig:
 class Resume:
     """What a restarted service finds: a snapshot (or none) and the steps logged after it."""
 
-    state: Any | None  # the snapshot's state object, None without a snapshot
+    state: dict | None  # the snapshot's state (a `state()` dict of plain data), None without a snapshot
     snapshot_step: int  # step of the snapshot, -1 without one
     records: list[tuple[int, dict]]  # (step, record) logged after the snapshot, in order
 
@@ -149,56 +148,6 @@ def fingerprint(config_json: str) -> str:
     return hashlib.sha256(config_json.encode()).hexdigest()[:16]
 
 
-def static_objects(setup: Any, *, depth: int = 3) -> dict[str, Any]:
-    """Objects of the mission set-up every process rebuilds identically: named, not pickled.
-
-    The set-up and everything reachable from it through attributes (plan, grids, partitions,
-    graph, target, config) down to ``depth``; the plan's arrays never change after it is built.
-    """
-    out: dict[str, Any] = {}
-    seen: set[int] = set()
-
-    def walk(obj: Any, name: str, level: int) -> None:
-        if isinstance(obj, _SCALARS) or id(obj) in seen:
-            return
-        seen.add(id(obj))
-        out[name] = obj
-        if level >= depth:
-            return
-        if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-            children = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-        elif hasattr(obj, "__dict__") and not isinstance(obj, type):
-            children = vars(obj)
-        else:
-            return
-        for key, child in children.items():
-            walk(child, f"{name}.{key}", level + 1)
-
-    walk(setup, "setup", 0)
-    return out
-
-
-class _Pickler(pickle.Pickler):
-    def __init__(self, f, ids: dict[int, str]) -> None:
-        super().__init__(f, protocol=5)
-        self._ids = ids
-
-    def persistent_id(self, obj: Any) -> str | None:
-        return self._ids.get(id(obj))
-
-
-class _Unpickler(pickle.Unpickler):
-    def __init__(self, f, static: Mapping[str, Any]) -> None:
-        super().__init__(f)
-        self._static = static
-
-    def persistent_load(self, pid: str) -> Any:
-        try:
-            return self._static[pid]
-        except KeyError:
-            raise pickle.UnpicklingError(f"unknown set-up object {pid!r}") from None
-
-
 def pack_messages(msgs: Mapping[str, m.Message]) -> dict[str, bytes]:
     """Messages as wire bytes, for a step record."""
     return {name: m.encode(msg) for name, msg in msgs.items()}
@@ -207,6 +156,32 @@ def pack_messages(msgs: Mapping[str, m.Message]) -> dict[str, bytes]:
 def unpack_messages(raw: Mapping[str, bytes], types: Mapping[str, type]) -> dict[str, Any]:
     """The messages of a step record (the names of ``types`` that it holds)."""
     return {name: m.decode(raw[name], t) for name, t in types.items() if name in raw}
+
+
+def pack_cache(cache: Mapping[int, Any], encode: Callable[[Any], Any]) -> list:
+    """A service's recent outputs (step -> output) as ``[[step, encode(output)], ...]``, for its state."""
+    return [[int(k), encode(out)] for k, out in cache.items()]
+
+
+def unpack_cache(state: Mapping[str, Any], where: str, decode: Callable[[Any], Any]) -> dict[int, Any]:
+    """The outputs of `pack_cache` (``state["cache"]``); a `StateError` for a malformed one."""
+    rows = sc.sequence(state, "cache", where)
+    out: dict[int, Any] = {}
+    for row in rows:
+        if not (isinstance(row, list) and len(row) == 2 and type(row[0]) is int):
+            raise sc.StateError(f"{where}.cache: expected [[step, output], ...]")
+        try:
+            out[row[0]] = decode(row[1])
+        except (m.MessageError, TypeError, ValueError, KeyError) as exc:
+            raise sc.StateError(f"{where}.cache: the stored output of step {row[0]} is not valid ({exc})") \
+                from None
+    return out
+
+
+def read_last(state: Mapping[str, Any], where: str) -> dict:
+    """``state["last"]``: the stamp and step of a service's newest update."""
+    last, where = sc.mapping(state, "last", where), f"{where}.last"
+    return {"stamp_s": sc.number(last, "stamp_s", where), "step": sc.integer(last, "step", where)}
 
 
 def resume_joiner(joiner: Any, last_step: int) -> None:
@@ -224,7 +199,6 @@ class StateStore:
         service: str,
         *,
         fingerprint: str,
-        static: Mapping[str, Any],
     ) -> None:
         if not mission_id or "/" in mission_id or mission_id in (".", ".."):
             raise UserInputError(f"mission id {mission_id!r} cannot name a state folder")
@@ -237,8 +211,6 @@ class StateStore:
         self._key = load_key(cfg.key_file if cfg.key_file is not None else default_key_file(), cfg.state_dir)
         self._header = {"format": FORMAT, "service": service, "mission_id": mission_id,
                         "fingerprint": fingerprint}
-        self._static = dict(static)
-        self._ids = {id(obj): name for name, obj in self._static.items()}
         self._fd: int | None = None
         self._head_len = 0
         self._since_s = 0.0  # compute time of the steps logged since the last snapshot
@@ -277,7 +249,7 @@ class StateStore:
                 f"{header.get('fingerprint')}); delete it or use another --mission-id"
             )
 
-    def _load_snapshot(self) -> tuple[Any, int] | None:
+    def _load_snapshot(self) -> tuple[dict, int] | None:
         if not self.snap_path.exists():
             return None
         try:
@@ -285,15 +257,20 @@ class StateStore:
         except OSError as exc:
             raise UserInputError(f"cannot read the snapshot {self.snap_path}: {_why(exc)}") from None
         start = len(_SNAP_MAGIC) + _LEN.size
+        if data[: len(_SNAP_MAGIC)] in _OLD_SNAP_MAGICS:
+            raise UserInputError(
+                f"{self.snap_path} is a snapshot of format 2 (pickled objects), which this version no longer "
+                f"reads; delete the state folder {self.folder} (or start a fresh mission)"
+            )
         if len(data) < start or data[: len(_SNAP_MAGIC)] != _SNAP_MAGIC:
-            raise UserInputError(f"{self.snap_path} is not a mada snapshot of format {FORMAT}")
+            raise UserInputError(f"{self.snap_path} is not a mada snapshot of format {SNAP_FORMAT}")
         (n,) = _LEN.unpack_from(data, len(_SNAP_MAGIC))
         mac_at = start + n
         if len(data) < mac_at + hashlib.sha256().digest_size:
             raise UserInputError(f"the snapshot {self.snap_path} is truncated")
         mac_end = mac_at + hashlib.sha256().digest_size
         signed = data[:mac_at] + data[mac_end:]
-        # the signature first: not one byte of a snapshot this key did not sign is unpickled
+        # the signature first (integrity): a snapshot this key did not sign is not even parsed
         if not hmac.compare_digest(data[mac_at:mac_end], _mac(self._key, signed)):
             raise UserInputError(
                 f"the snapshot {self.snap_path} is not signed with this machine's state key; refusing to "
@@ -304,13 +281,14 @@ class StateStore:
         except Exception:
             header = None
         self._check_header(header.get("header") if isinstance(header, dict) else None, self.snap_path)
+        if header.get("snapshot_format") != SNAP_FORMAT or type(header.get("step")) is not int:
+            raise UserInputError(f"{self.snap_path} is not a mada snapshot of format {SNAP_FORMAT}; delete "
+                                 f"the state folder {self.folder} to start afresh")
         try:
-            state = _Unpickler(io.BytesIO(data[mac_end:]), self._static).load()
-        except Exception as exc:  # a snapshot of other code: one error line
-            raise UserInputError(
-                f"cannot read the snapshot {self.snap_path} ({type(exc).__name__}: {exc}); "
-                "delete it to start afresh"
-            ) from None
+            state = sc.unpack(data[mac_end:])  # plain values and arrays of listed dtypes only
+        except sc.StateError as exc:
+            raise UserInputError(f"cannot read the snapshot {self.snap_path} ({exc}); delete the state "
+                                 f"folder {self.folder} to start afresh") from None
         return state, int(header["step"])
 
     def _open_log(self) -> tuple[int | None, list[tuple[int, dict]]]:
@@ -389,9 +367,11 @@ class StateStore:
         self._log_bytes += _REC.size + len(payload)
 
     def step_done(
-        self, step: int, compute_s: float, state: Callable[[], Any], log: Callable[[str], None] | None = None
+        self, step: int, compute_s: float, state: Callable[[], Mapping[str, Any]],
+        log: Callable[[str], None] | None = None,
     ) -> bool:
-        """Count a processed step; snapshot ``state()`` when one is due. True if it wrote one.
+        """Count a processed step; snapshot ``state()`` (a dict of plain data) when one is due. True if
+        it wrote one.
 
         A snapshot that cannot be written (e.g. a full disk) is reported through ``log`` and tried
         again later: the log alone still restores the state.
@@ -410,17 +390,17 @@ class StateStore:
             return False
         return True
 
-    def snapshot(self, step: int, state: Any) -> None:
-        """Write the state after ``step`` atomically, then empty the log."""
+    def snapshot(self, step: int, state: Mapping[str, Any]) -> None:
+        """Write the state (a `state()` dict) after ``step`` atomically, then empty the log."""
         tmp = self.snap_path.with_name(f"{self.snap_path.name}.tmp")
-        body = io.BytesIO()
-        _Pickler(body, self._ids).dump(state)
-        head = msgpack.packb({"header": self._header, "step": int(step)}, use_bin_type=True)
+        body = sc.pack(state)
+        head = msgpack.packb({"header": self._header, "step": int(step), "snapshot_format": SNAP_FORMAT},
+                             use_bin_type=True)
         prefix = _SNAP_MAGIC + _LEN.pack(len(head)) + head
         with open(tmp, "wb") as f:
             f.write(prefix)
-            f.write(_mac(self._key, prefix + body.getbuffer()))
-            f.write(body.getbuffer())
+            f.write(_mac(self._key, prefix + body))
+            f.write(body)
         os.replace(tmp, self.snap_path)  # a kill before this line leaves the previous snapshot
         if self._fd is not None:
             os.ftruncate(self._fd, self._head_len)  # records <= step are skipped on load anyway
@@ -461,16 +441,16 @@ def open_store(cfg: StateConfig | None, mission_id: str, service: str, setup: An
     """The state store of a service of the mission ``setup`` (None without a state config)."""
     if cfg is None:
         return None
-    return StateStore(
-        cfg, mission_id, service, fingerprint=fingerprint(setup.cfg.to_json()), static=static_objects(setup)
-    )
+    return StateStore(cfg, mission_id, service, fingerprint=fingerprint(setup.cfg.to_json()))
 
 
 def resume(store: StateStore | None, fresh: Any, log: Callable[[str], None]) -> tuple[Any, Resume | None]:
-    """The service state to run with: ``fresh``, or the stored one with the logged steps replayed.
+    """The service state to run with: ``fresh``, or ``fresh`` restored to the snapshot, then the logged
+    steps replayed.
 
-    ``fresh`` (and the snapshot's state) must have ``replay(step, record)``, which applies a
-    logged step exactly as the running service did.
+    ``fresh`` (built from the set-up) must have ``restore(state)``, which takes the dict its
+    ``state()`` gave (a `StateError` for one it cannot read), and ``replay(step, record)``, which
+    applies a logged step exactly as the running service did.
     """
     if store is None:
         return fresh, None
@@ -480,7 +460,14 @@ def resume(store: StateStore | None, fresh: Any, log: Callable[[str], None]) -> 
     if found is None:
         return fresh, None
     t0 = time.perf_counter()
-    state = found.state if found.state is not None else fresh
+    state = fresh
+    if found.state is not None:
+        try:
+            state.restore(found.state)
+        except Exception as exc:  # a state of another layout, or one a foreign hand wrote: one line
+            why = str(exc) if isinstance(exc, sc.StateError) else f"{type(exc).__name__}: {exc}"
+            raise UserInputError(f"cannot restore the snapshot {store.snap_path} ({why}); delete the state "
+                                 f"folder {store.folder} to start afresh") from None
     for k, record in found.records:
         try:
             state.replay(k, record)

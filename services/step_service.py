@@ -52,7 +52,8 @@ class StepService:
     asks_peers: bool = False  # holds observed cells: a first step without stored state asks a peer
 
     def fresh(self) -> Any:
-        """The state before the first step: ``step(k, ...)``, ``replay(k, record)`` and ``cache``."""
+        """The state before the first step: ``step(k, ...)``, ``replay(k, record)``, ``cache``, and
+        ``state()`` / ``restore(state)`` (its snapshot as plain data, services/checkpoint.py)."""
         raise NotImplementedError
 
     def declare(self, node: Node, state: Any, *, realtime: bool) -> StepJoiner | NewestInputs:
@@ -159,7 +160,7 @@ def run_steps(svc: StepService, config: ServiceConfig, node: Node, stop: threadi
         if rec is not None and not joined.duplicate:
             svc.log(k, out)
         if store is not None and compute_s is not None:  # after publishing: the log already holds step k
-            store.step_done(k, compute_s, lambda: state, node.log)
+            store.step_done(k, compute_s, state.state, node.log)
     if rec is not None:
         rec.flush()
     if store is not None:

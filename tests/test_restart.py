@@ -37,7 +37,7 @@ from common.mission.runner import run_mission
 from common.mission.setup import prepare_mission
 from common.mission.sim_side import SimulationSide
 from common.mission.summary import comparable
-from services.checkpoint import StateConfig, StateStore, fingerprint, pack_messages, resume, static_objects
+from services.checkpoint import StateConfig, StateStore, fingerprint, pack_messages, resume
 from services.follower.service import FollowerState
 from services.launcher import stop_processes
 from services.perception.service import PerceptionState
@@ -87,9 +87,9 @@ def _fresh(setup) -> dict:
 
 
 def _stores(setup, root: Path) -> dict[str, StateStore]:
-    static, fp = static_objects(setup), fingerprint(setup.cfg.to_json())
+    fp = fingerprint(setup.cfg.to_json())
     cfg = StateConfig(root, snapshot_s=1e9)  # snapshots only where the test takes them
-    return {name: StateStore(cfg, "m", name, fingerprint=fp, static=static) for name in SERVICES}
+    return {name: StateStore(cfg, "m", name, fingerprint=fp) for name in SERVICES}
 
 
 def _step(states: dict, stores: dict) -> tuple[int, tuple]:
@@ -127,7 +127,7 @@ def test_a_resumed_state_continues_exactly_like_the_uninterrupted_one(tmp_path, 
         ref[k] = outs
         if k in snapshots:
             for name, st in stores.items():
-                st.snapshot(k, states[name])
+                st.snapshot(k, states[name].state())
         if k in cuts:  # the files as a kill -9 after step k leaves them
             shutil.copytree(root / "m", tmp_path / f"cut{k}" / "m")
     last, ref_traj = k, states["simulator"].side.trajectory_array()
@@ -157,9 +157,9 @@ def test_a_resumed_state_continues_exactly_like_the_uninterrupted_one(tmp_path, 
 
 def test_a_torn_last_record_is_cut_off_and_a_foreign_state_is_refused(tmp_path):
     setup = prepare_mission(MissionConfig(map="small", seed=1, max_time_s=1.0))
-    static, fp = static_objects(setup), fingerprint(setup.cfg.to_json())
+    fp = fingerprint(setup.cfg.to_json())
     cfg = StateConfig(tmp_path)
-    store = StateStore(cfg, "m", "follower", fingerprint=fp, static=static)
+    store = StateStore(cfg, "m", "follower", fingerprint=fp)
     assert store.load() is None
     for k in range(3):
         store.log_step(k, {"x": bytes([k]) * 100})
@@ -167,16 +167,16 @@ def test_a_torn_last_record_is_cut_off_and_a_foreign_state_is_refused(tmp_path):
     size = store.wal_path.stat().st_size
     with open(store.wal_path, "ab") as f:  # a kill in the middle of the next append
         f.write(b"\x40\x00\x00\x00\x01\x02")
-    again = StateStore(cfg, "m", "follower", fingerprint=fp, static=static)
+    again = StateStore(cfg, "m", "follower", fingerprint=fp)
     found = again.load()
     assert [k for k, _ in found.records] == [0, 1, 2]
     assert found.records[2][1] == {"x": b"\x02" * 100}
     assert again.wal_path.stat().st_size == size  # the torn record is gone; appends follow good data
     again.log_step(3, {"x": b"ok"})
     again.close()
-    assert [k for k, _ in StateStore(cfg, "m", "follower", fingerprint=fp, static=static).load().records] == [
+    assert [k for k, _ in StateStore(cfg, "m", "follower", fingerprint=fp).load().records] == [
         0, 1, 2, 3]
-    other = StateStore(cfg, "m", "follower", fingerprint=fingerprint("{}"), static=static)
+    other = StateStore(cfg, "m", "follower", fingerprint=fingerprint("{}"))
     with pytest.raises(UserInputError, match="another mission configuration"):
         other.load()
 
@@ -389,7 +389,7 @@ class _Payload:
 def _follower_store(tmp_path: Path, **kw) -> StateStore:
     setup = prepare_mission(MissionConfig(map="small", seed=1, max_time_s=1.0))
     return StateStore(StateConfig(tmp_path / "state", **kw), "m", "follower",
-                      fingerprint=fingerprint(setup.cfg.to_json()), static=static_objects(setup))
+                      fingerprint=fingerprint(setup.cfg.to_json()))
 
 
 def test_a_snapshot_not_signed_with_the_state_key_is_refused_before_it_is_unpickled(tmp_path):
@@ -466,7 +466,7 @@ def test_a_service_on_a_damaged_log_exits_with_one_line_instead_of_resuming(tmp_
         ["mission", "--max-time", "1"])))
     setup = setup_from_grid(resolved, scenario.grid, scenario=scenario)
     store = StateStore(StateConfig(tmp_path / "state"), "m1", "simulator",
-                       fingerprint=fingerprint(setup.cfg.to_json()), static=static_objects(setup))
+                       fingerprint=fingerprint(setup.cfg.to_json()))
     store.load()
     for k in range(4):
         store.log_step(k, {"x": b"y" * 50})

@@ -9,13 +9,14 @@ from __future__ import annotations
 import numpy as np
 
 from common import messages as m
+from common import state_codec as sc
 from common.follower.base import make_follower
 from common.follower.people_safety import SafetyLayer, TrackedPeople
 from common.mission.convert import pose_of
 from common.offline.plan import OfflinePlan
 from common.robot import RobotConfig
 
-_STATE_VERSION = 1  # of `__getstate__`'s dict
+_STATE_VERSION = 2  # of `FollowerStage.state` (1: a pickled dict holding the plan)
 
 
 class FollowerStage:
@@ -33,19 +34,27 @@ class FollowerStage:
         """The people-aware safety layer, None when off."""
         return self._safety
 
-    # -- snapshots (services/checkpoint.py): a versioned dict of plain data, the plan by reference --
-    def __getstate__(self) -> dict:
-        return {"v": _STATE_VERSION, "plan": self._plan, "robot": self._robot, "follower": self._name,
-                "dt_s": self._dt_s, "safety_layer": self._safety is not None, "path_xy": self._path_xy,
-                "follower_state": self._follower.state()}
+    # -- snapshots (services/checkpoint.py): a versioned dict of plain data -------------------------
+    def state(self) -> dict:
+        """The path followed and the follower's own `state()`; plan, robot and config come from the
+        set-up (``follower`` and ``safety_layer`` are kept to refuse a state of another stage)."""
+        return {"v": _STATE_VERSION, "follower": self._name, "safety_layer": self._safety is not None,
+                "path_xy": self._path_xy, "follower_state": self._follower.state()}
 
-    def __setstate__(self, state: dict) -> None:
-        if state.get("v") != _STATE_VERSION:
-            raise ValueError(f"follower stage state of version {state.get('v')!r}, expected {_STATE_VERSION}")
-        self.__init__(state["plan"], robot=state["robot"], follower=state["follower"], dt_s=state["dt_s"],
-                      safety_layer=state["safety_layer"])
-        self._path_xy = state["path_xy"]
-        self._follower.restore(state["follower_state"])
+    def restore(self, state: dict) -> None:
+        """Back to a `state` of a stage built alike (the same plan, robot, follower and layer)."""
+        where = "follower_stage"
+        sc.check_version(state, where, _STATE_VERSION)
+        if sc.text(state, "follower", where) != self._name:
+            raise sc.StateError(f"{where}: a state of the {state['follower']!r} follower, "
+                                f"this is {self._name!r}")
+        if sc.boolean(state, "safety_layer", where) != (self._safety is not None):
+            on = "on" if state["safety_layer"] else "off"
+            raise sc.StateError(f"{where}: a state with the safety layer {on}")
+        path = sc.array(state, "path_xy", where, np.float64, (None, 2))
+        inner = _follower_state(sc.mapping(state, "follower_state", where), self._follower.state())
+        self._path_xy = path
+        self._follower.restore(inner)
 
     def stop(self, pose_in: m.Pose) -> m.CmdVel:
         """Zero velocity (watchdog: the path or the pose is too old to follow)."""
@@ -110,3 +119,24 @@ def tracked_people(people: m.Obstacles | None) -> TrackedPeople:
         velocities_xy=np.asarray(people.velocities_xy, dtype=np.float64).reshape(-1, 2)[keep],
         radii_m=np.asarray(people.radii_m, dtype=np.float64).reshape(-1)[keep],
     )
+
+
+def _follower_state(got: dict, fresh: dict) -> dict:
+    """A follower's stored `state()` checked against a fresh one's keys: numbers, None or float64 /
+    int64 arrays (a path [N, 2], a point [2], other arrays 1-D)."""
+    where = "follower_stage.follower_state"
+    if set(got) != set(fresh):
+        raise sc.StateError(f"{where}: keys {sorted(got)}, expected {sorted(fresh)}")
+    out = {}
+    for key, value in got.items():
+        if isinstance(value, np.ndarray):
+            shape = (None, 2) if key == "path" else (2,) if key.endswith("_xy") else (None,)
+            dtype = value.dtype if value.dtype in (np.float64, np.int64) else np.float64
+            value = sc.array(got, key, where, dtype, shape)
+        elif value is not None and type(value) not in (bool, int, float):
+            raise sc.StateError(f"{where}.{key}: expected a number, an array or nil, "
+                                f"got {type(value).__name__}")
+        elif isinstance(fresh[key], (int, np.integer)) and type(value) is not int:
+            raise sc.StateError(f"{where}.{key}: expected an integer")
+        out[key] = value
+    return out

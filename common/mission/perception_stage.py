@@ -11,12 +11,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common import messages as m
+from common import state_codec as sc
 from common.mission.convert import scan_of, scan_pose_of
 from common.offline.plan import OfflinePlan
 from common.perception.detection import DetectionConfig, detect_obstacles
 from common.perception.dynamic_areas import DynamicAreaBuilder, DynamicAreaConfig
 from common.perception.tracking import Tracker, TrackerConfig
 from common.perception.visibility import ObservedMap, cast_region
+
+_STATE_VERSION = 1  # of `PerceptionStage.state`
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,28 @@ class PerceptionStage:
         self._areas = DynamicAreaBuilder(plan.grid, cfg.areas)
         self.tracks: tuple = ()  # the latest tracks (Track), for figures and state snapshots
         self.areas: tuple = ()  # the latest dynamic areas (DynamicArea)
+
+    # -- snapshots (services/checkpoint.py) -------------------------------------------------------
+    def state(self) -> dict:
+        """The observed cells, the tracks and the dynamic-area memory, as plain data."""
+        return {"v": _STATE_VERSION, "observed": self.observed.state(), "tracker": self._tracker.state(),
+                "areas": self._areas.state()}
+
+    def restore(self, state: dict) -> None:
+        """Back to a `state` of a stage built from the same plan, target and config.
+
+        ``tracks`` comes back from the tracker; ``areas`` (the last cycle's areas, read only by
+        figures) is empty until the next `update`.
+        """
+        where = "perception_stage"
+        sc.check_version(state, where, _STATE_VERSION)
+        tracker = Tracker(self._cfg.tracking)
+        tracker.restore(sc.mapping(state, "tracker", where), f"{where}.tracker")
+        areas = DynamicAreaBuilder(self._plan.grid, self._cfg.areas)
+        areas.restore(sc.mapping(state, "areas", where), f"{where}.areas")
+        self.observed.restore(sc.mapping(state, "observed", where), f"{where}.observed")
+        self._tracker, self._areas = tracker, areas
+        self.tracks, self.areas = tracker.tracks, ()
 
     def update(
         self, scan_in: m.Scan, *, on_points: Callable[[m.ObstaclePoints], None] | None = None

@@ -17,17 +17,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from common import messages as m
+from common import state_codec as sc
 from common.errors import PlanningError
 from common.message_rules import check_observed
 from common.mission.config import MissionConfig
 from common.mission.convert import area_views, pose_of, visible_obstacles
 from common.offline.plan import OfflinePlan
 from common.perception.visibility import ObservedMap
+from common.planning import snapshots
 from common.planning.fmm import FrontCache, plan_path
 from common.planning.goals import GoalDecision
 from common.planning.strategies import StrategyConfig, WorldView, make_strategy
 
 _APPROACH_M = 0.5  # the path to the goal this much shorter than before counts as progress, metres
+_STATE_VERSION = 1  # of `PlannerStage.state`
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,6 +67,44 @@ class PlannerStage:
         self._closest_m = np.inf  # shortest path to the current goal so far, metres
         self._state = "running"
         self._fronts = FrontCache()  # the FMM front of the last path, reused by the next (same goal)
+
+    # -- snapshots (services/checkpoint.py) -------------------------------------------------------
+    def state(self) -> dict:
+        """The observed cells, the strategy, the path, the last decision, the timers and the front."""
+        return {
+            "v": _STATE_VERSION, "observed": self.observed.state(), "strategy": self._strategy.state(),
+            "path_xy": self._path_xy, "goal": snapshots.decision_state(self._goal),
+            "last_plan_s": self._last_plan_s,
+            "dense_ids": sorted(self._dense_ids), "blocked_since_s": self._blocked_since_s,
+            "progress_s": self._progress_s, "progress_count": self._progress_count,
+            "goals_chosen": sorted(self._goals_chosen), "closest_m": self._closest_m, "state": self._state,
+            "fronts": self._fronts.state(),
+        }
+
+    def restore(self, state: dict) -> None:
+        """Back to a `state` of a stage built from the same plan, target and mission config."""
+        w = "planner_stage"
+        sc.check_version(state, w, _STATE_VERSION)
+        shape = tuple(self._plan.grid.shape)
+        path = sc.array(state, "path_xy", w, np.float64, (None, 2))
+        goal = snapshots.restore_decision(state.get("goal"), f"{w}.goal", shape)
+        dense = sc.sequence(state, "dense_ids", w)
+        chosen = sc.sequence(state, "goals_chosen", w)
+        if not all(type(i) is int for i in dense) or not all(
+                isinstance(c, list) and len(c) == 2 and all(type(v) is int for v in c) for c in chosen):
+            raise sc.StateError(f"{w}: dense_ids or goals_chosen are not integers")
+        timers = {k: sc.number(state, k, w) for k in ("last_plan_s", "progress_s", "closest_m")}
+        blocked = sc.opt_number(state, "blocked_since_s", w)
+        count = sc.integer(state, "progress_count", w)
+        end = sc.text(state, "state", w, choices=("running", "complete", "stuck"))
+        self._strategy.restore(sc.mapping(state, "strategy", w))
+        self._fronts.restore(sc.mapping(state, "fronts", w), f"{w}.fronts")
+        self.observed.restore(sc.mapping(state, "observed", w), f"{w}.observed")
+        self._path_xy, self._goal = path, goal
+        self._dense_ids, self._goals_chosen = set(dense), {(c[0], c[1]) for c in chosen}
+        self._last_plan_s, self._progress_s = timers["last_plan_s"], timers["progress_s"]
+        self._closest_m = timers["closest_m"]
+        self._blocked_since_s, self._progress_count, self._state = blocked, count, end
 
     @property
     def strategy_name(self) -> str:

@@ -14,12 +14,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common import messages as m
+from common import state_codec as sc
 from common.mission.convert import pose_msg, scan_msg
 from common.mission.setup import MissionSetup
 from common.mission.social_metrics import collision_report, edge_distances_m, space_of, time_to_collision_s
 from common.sim.world import Simulator
 
 END_REASONS = ("complete", "collision", "timeout", "stuck", "stopped")
+_STATE_VERSION = 1  # of `SimulationSide.state`
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,8 +59,6 @@ class StepPreview:
 
 
 class SimulationSide:
-    _sensed_ahead: Sensed | None = None  # class default: snapshots written before it existed
-
     def __init__(self, setup: MissionSetup) -> None:
         cfg = setup.cfg
         self.setup = setup
@@ -79,6 +79,56 @@ class SimulationSide:
         self.last_status: m.MissionStatus | None = None
         self._sensed_ahead: Sensed | None = None  # the next step's sensing, from an adopted preview
         self._record()
+
+    # -- snapshots (services/checkpoint.py) -------------------------------------------------------
+    def state(self) -> dict:
+        """The world, the metrics so far, the end and the sensing of an adopted preview, as plain data."""
+        met = self.metrics
+        ahead = self._sensed_ahead
+        return {
+            "v": _STATE_VERSION, "sim": self.sim.state(),
+            "metrics": {"path_length_m": met.path_length_m,
+                        "clearances_m": np.asarray(met.clearances_m, dtype=np.float64),
+                        "trajectory": self.trajectory_array(), "personal_s": met.personal_s,
+                        "intimate_s": met.intimate_s, "min_ttc_s": met.min_ttc_s, "collision": met.collision},
+            "end_reason": self.end_reason, "collision_with": self.collision_with,
+            "last_status": None if self.last_status is None else m.encode(self.last_status),
+            "sensed_ahead": None if ahead is None else [m.encode(ahead.clock), m.encode(ahead.pose),
+                                                        m.encode(ahead.scan)],
+        }
+
+    def restore(self, state: dict) -> None:
+        """Back to a `state` of a side built from the same set-up."""
+        where = "simulation_side"
+        sc.check_version(state, where, _STATE_VERSION)
+        mw = f"{where}.metrics"
+        met = sc.mapping(state, "metrics", where)
+        collision = met.get("collision")
+        if collision is not None and not isinstance(collision, dict):
+            raise sc.StateError(f"{mw}.collision: expected a map or nil")
+        metrics = TruthMetrics(
+            path_length_m=sc.number(met, "path_length_m", mw),
+            clearances_m=sc.array(met, "clearances_m", mw, np.float64, 1).tolist(),
+            trajectory=[tuple(r) for r in sc.array(met, "trajectory", mw, np.float64, (None, 4)).tolist()],
+            personal_s=sc.number(met, "personal_s", mw), intimate_s=sc.number(met, "intimate_s", mw),
+            min_ttc_s=sc.number(met, "min_ttc_s", mw), collision=collision,
+        )
+        end = sc.text(state, "end_reason", where, opt=True)
+        hit = sc.text(state, "collision_with", where, opt=True)
+        status = ahead = None
+        try:
+            raw = state.get("last_status")
+            status = None if raw is None else m.decode(raw, m.MissionStatus)
+            raw = state.get("sensed_ahead")
+            if raw is not None:
+                if not (isinstance(raw, list) and len(raw) == 3):
+                    raise sc.StateError(f"{where}.sensed_ahead: expected [clock, pose, scan]")
+                ahead = Sensed(m.decode(raw[0], m.Clock), m.decode(raw[1], m.Pose), m.decode(raw[2], m.Scan))
+        except m.MessageError as exc:
+            raise sc.StateError(f"{where}: a stored message is not valid ({exc})") from None
+        self.sim.restore(sc.mapping(state, "sim", where))
+        self.metrics, self.end_reason, self.collision_with = metrics, end, hit
+        self.last_status, self._sensed_ahead = status, ahead
 
     @property
     def step(self) -> int:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common import state_codec as sc
 from common.cells import nonzero_rc
 from common.errors import ConfigError
 from common.perception.detection import Detections
@@ -160,6 +161,39 @@ class Tracker:
         self._tracks: list[_State] = []
         self._next_id = 0
         self._stamp: float | None = None
+
+    # -- snapshots: every track's record as plain data -------------------------------------------
+    def state(self) -> dict:
+        return {"next_id": self._next_id, "stamp": self._stamp, "tracks": [
+            {"id": s.id, "xy": s.buf_xy[: s.n].copy(), "t": s.buf_t[: s.n].copy(),
+             "cap": int(s.buf_xy.shape[0]),
+             "pos": s.pos.copy(), "vel": s.vel.copy(), "rad": s.rad, "last_seen": s.last_seen,
+             "n_meas": s.n_meas, "missed": s.missed, "alive": s.alive, "visible": s.visible, "rev": s.rev}
+            for s in self._tracks]}
+
+    def restore(self, state: dict, where: str = "tracker") -> None:
+        """Back to a `state` of a tracker of the same config."""
+        next_id = sc.integer(state, "next_id", where)
+        stamp = sc.opt_number(state, "stamp", where)
+        tracks = []
+        for i, t in enumerate(sc.sequence(state, "tracks", where)):
+            w = f"{where}.tracks[{i}]"
+            xy = sc.array(t, "xy", w, np.float64, (None, 2))
+            st = sc.array(t, "t", w, np.float64, (xy.shape[0],))
+            cap = sc.integer(t, "cap", w)
+            if not (1 <= xy.shape[0] <= cap <= max(self.cfg.max_trajectory, 16)):
+                raise sc.StateError(f"{w}: {xy.shape[0]} points in a buffer of {cap}")
+            s = _State(sc.integer(t, "id", w), xy[0], sc.number(t, "rad", w), float(st[0]))
+            s.buf_xy, s.buf_t = np.empty((cap, 2)), np.empty(cap)
+            s.buf_xy[: xy.shape[0]], s.buf_t[: xy.shape[0]] = xy, st
+            s.n = int(xy.shape[0])
+            s.pos = sc.array(t, "pos", w, np.float64, (2,)).copy()
+            s.vel = sc.array(t, "vel", w, np.float64, (2,)).copy()
+            s.last_seen = sc.number(t, "last_seen", w)
+            s.n_meas, s.missed, s.rev = (sc.integer(t, k, w) for k in ("n_meas", "missed", "rev"))
+            s.alive, s.visible = sc.boolean(t, "alive", w), sc.boolean(t, "visible", w)
+            tracks.append(s)
+        self._tracks, self._next_id, self._stamp = tracks, next_id, stamp
 
     @property
     def tracks(self) -> tuple[Track, ...]:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common import state_codec as sc
 from common.cells import nonzero_rc
 from common.errors import ConfigError
 from common.geometry import Pose2D
@@ -321,6 +322,21 @@ class ObservedMap:
         self._remaining = target.copy()  # target & ~observed & ~discarded, kept up to date
         self._n_target = int(np.count_nonzero(target))
         self._n_observed_target = 0
+
+    def state(self) -> dict:
+        """The observed and discarded cells (the target comes from the set-up; the rest follows)."""
+        return {"observed": self._observed.copy(), "discarded": self._discarded.copy()}
+
+    def restore(self, state: dict, where: str = "observed") -> None:
+        """Back to a `state` of a map of the same grid and target."""
+        shape = self._target.shape
+        obs = sc.array(state, "observed", where, np.bool_, shape)
+        disc = sc.array(state, "discarded", where, np.bool_, shape)
+        if np.any(obs & ~self._target) or np.any(disc & ~self._target):
+            raise sc.StateError(f"{where}: observed or discarded cells outside the target")
+        self._observed, self._discarded = obs.copy(), disc.copy()
+        self._remaining = self._target & ~obs & ~disc
+        self._n_observed_target = int(np.count_nonzero(obs))
 
     @property
     def target(self) -> np.ndarray:

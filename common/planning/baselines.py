@@ -37,13 +37,20 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import ndimage
 
+from common import state_codec as sc
 from common.errors import ConfigError
 from common.offline.plan import partition_of
 from common.planning.fmm.band import BandRun, BandSchedule, Widen, grow_band
 from common.planning.goal_geometry import source_cell
 from common.planning.goals import GoalDecision, empty_decision
 from common.planning.standpoints import StandpointConfig, TriedStandpoints
-from common.planning.strategies import STRATEGIES, MadaStrategy, StrategyConfig
+from common.planning.strategies import (
+    STATE_VERSION,
+    STRATEGIES,
+    MadaStrategy,
+    StrategyConfig,
+    check_strategy_state,
+)
 from common.planning.velocity_map import StaticSpeeds, VelocityMapConfig, velocity_map
 
 if TYPE_CHECKING:
@@ -120,6 +127,32 @@ class GreedyStrategy:
     def reset(self) -> None:
         self._goal = None
         self._tried_discs.reset()
+
+    def state(self) -> dict:
+        """The tried discs and the current frontier goal, as plain data."""
+        g = self._goal
+        goal = None if g is None else {"flat": g.flat, "rc": list(g.rc),
+                                       "xy": [float(g.xy[0]), float(g.xy[1])], "target_flat": g.target_flat}
+        return {"v": STATE_VERSION, "name": self.name, "tried": self._tried.copy(), "goal": goal}
+
+    def restore(self, state: dict) -> None:
+        check_strategy_state(state, self.name)
+        tried = sc.array(state, "tried", "strategy", np.bool_, self._tried.shape)
+        g = state.get("goal")
+        goal = None
+        if g is not None:
+            w, n = "strategy.goal", self._tried.size
+            rc, xy = sc.sequence(g, "rc", w), sc.sequence(g, "xy", w)
+            target = sc.array(g, "target_flat", w, np.int64, 1)
+            flat = sc.integer(g, "flat", w)
+            ok = (len(rc) == 2 and all(type(v) is int for v in rc) and len(xy) == 2
+                  and all(type(v) in (int, float) for v in xy) and 0 <= flat < n
+                  and (target.size == 0 or (target.min() >= 0 and target.max() < n)))
+            if not ok:
+                raise sc.StateError(f"{w}: a goal cell or target outside the map")
+            goal = _FrontierGoal(flat, (rc[0], rc[1]), (float(xy[0]), float(xy[1])), target)
+        self._tried[:] = tried
+        self._goal = goal
 
     def goal_due(self, *, robot_xy, remaining: np.ndarray, now_s: float) -> bool:
         """The goal's frontier cells were seen, or the robot arrived (the two ends `goal` checks)."""

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import ndimage
 
+from common import state_codec as sc
 from common.errors import ConfigError, PlanningError
 from common.planning.fmm import FrontCache, plan_path
 from common.planning.goals import GoalDecision
@@ -104,6 +105,22 @@ class CbdbStrategy(MadaStrategy):
         self._last_goal_xy: tuple[float, float] | None = None
         self.last_choice: CbdbChoice | None = None
         self._fronts = FrontCache()  # the FMM front of the last candidate path (the stage keeps its own)
+
+    def state(self) -> dict:
+        """The high-level state, the last goal and the candidate paths' front (``last_choice``, the
+        last map chosen, is for figures and is not kept)."""
+        goal = self._last_goal_xy
+        return super().state() | {"last_goal_xy": None if goal is None else [float(goal[0]), float(goal[1])],
+                                  "fronts": self._fronts.state()}
+
+    def restore(self, state: dict) -> None:
+        super().restore(state)
+        goal = sc.sequence(state, "last_goal_xy", "strategy", opt=True)
+        if goal is not None and not (len(goal) == 2 and all(type(v) in (int, float) for v in goal)):
+            raise sc.StateError("strategy.last_goal_xy: expected [x, y] or nil")
+        self._fronts.restore(sc.mapping(state, "fronts", "strategy"), "strategy.fronts")
+        self._last_goal_xy = None if goal is None else (float(goal[0]), float(goal[1]))
+        self.last_choice = None
 
     def _cost(self, path: np.ndarray, labels: np.ndarray, counts: np.ndarray) -> float:
         if path.shape[0] < 2:

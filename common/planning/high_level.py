@@ -39,6 +39,7 @@ from scipy import ndimage
 
 from common.cells import nonzero_rc
 from common.messages import DISCARD_REASONS
+from common.planning import snapshots
 from common.planning.goal_geometry import Occluders, source_cell, travel_time_at
 from common.planning.goals import GoalDecision, HighLevelConfig, _Goal, empty_decision
 from common.planning.partition_tree import PartitionTree
@@ -95,11 +96,13 @@ class HighLevelPlanner:
         self._comp_cache: list | None = None  # [passable, labels, label of the last src, its 2 masks]
         self.discarded_cells = dict.fromkeys(DISCARD_REASONS, 0)  # cells discarded so far, by reason
 
-    def __getstate__(self) -> dict:
-        """Pickled without the component cache (a pure cache, rebuilt on the next call)."""
-        state = self.__dict__.copy()
-        state["_comp_cache"] = None
-        return state
+    def state(self) -> dict:
+        """Tried discs, lookouts, the goal, the tour, the counts, as plain data (`planning.snapshots`)."""
+        return snapshots.high_level_state(self)
+
+    def restore(self, state: dict, where: str = "high_level") -> None:
+        """Back to a `state` of a planner built with the same plan and config."""
+        snapshots.restore_high_level(self, state, where)
 
     def _cells_xy(self, flat: np.ndarray) -> np.ndarray:
         rc = np.stack(np.divmod(np.asarray(flat, dtype=np.int64), self._shape[1]), axis=1)

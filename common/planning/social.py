@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from common import state_codec as sc
 from common.errors import ConfigError
 from common.planning.strategies import STRATEGIES, MadaStrategy, StrategyConfig
 from common.planning.velocity_map import velocity_map
@@ -142,6 +143,23 @@ class VelocityEstimator:
         self._prev_s = -math.inf
         self._last = None
 
+    def state(self) -> dict:
+        last = self._last
+        return {"prev_xy": self._prev_xy, "prev_s": self._prev_s,
+                "last": None if last is None else [last[0], last[1], last[2]]}
+
+    def restore(self, state: dict, where: str = "velocities") -> None:
+        prev = sc.array(state, "prev_xy", where, np.float64, (None, 2))
+        prev_s = sc.number(state, "prev_s", where)
+        last = sc.sequence(state, "last", where, opt=True)
+        if last is not None:
+            if not (len(last) == 3 and type(last[0]) in (int, float)):
+                raise sc.StateError(f"{where}.last: expected [stamp, xy, velocities]")
+            xy = sc.array({"xy": last[1]}, "xy", f"{where}.last", np.float64, (None, 2))
+            vel = sc.array({"vel": last[2]}, "vel", f"{where}.last", np.float64, xy.shape)
+            last = (float(last[0]), xy, vel)
+        self._prev_xy, self._prev_s, self._last = prev, prev_s, last
+
     def update(self, obstacles_xy: np.ndarray, stamp_s: float) -> np.ndarray:
         xy = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
         last = self._last
@@ -177,6 +195,13 @@ class MadaSfmmStrategy(MadaStrategy):
         super().__init__(plan, robot=robot, cfg=cfg)
         self._social = social or SocialConfig()
         self._vel = VelocityEstimator(self._social.match_radius_m)
+
+    def state(self) -> dict:
+        return super().state() | {"velocities": self._vel.state()}
+
+    def restore(self, state: dict) -> None:
+        super().restore(state)
+        self._vel.restore(sc.mapping(state, "velocities", "strategy"), "strategy.velocities")
 
     def velocity_map(self, view: WorldView) -> np.ndarray:
         F = velocity_map(

@@ -18,6 +18,7 @@ from typing import Protocol
 
 import numpy as np
 
+from common import state_codec as sc
 from common.defaults import O_TH, SAFETY_FACTOR
 from common.errors import ConfigError
 from common.geometry import Pose2D
@@ -68,6 +69,14 @@ class Strategy(Protocol):
         """True when `goal` should run now rather than at the next steady replanning period."""
         ...
 
+    def state(self) -> dict:
+        """What the strategy remembers between steps, as plain data (``v``, ``name``, its own keys)."""
+        ...
+
+    def restore(self, state: dict) -> None:
+        """Back to a `state` of a strategy built alike; a `StateError` for one it cannot read."""
+        ...
+
 
 class MadaStrategy:
     """MADA: eq. (6) with the dynamic areas, and the high-level planner of Sec. 7.1."""
@@ -83,11 +92,16 @@ class MadaStrategy:
             plan, HighLevelConfig(visibility_range_m=cfg.visibility_range_m, v_max_mps=robot.v_max_mps)
         )
 
-    def __getstate__(self) -> dict:
-        """Pickled without the last velocity map (a pure cache, see `velocity_map`)."""
-        state = self.__dict__.copy()
-        state["_vm_memo"] = None
-        return state
+    # -- snapshots (services/checkpoint.py): subclasses add their own keys ---------------------
+    def state(self) -> dict:
+        """The high-level planner's state (the last velocity map, a pure cache, is not kept)."""
+        return {"v": STATE_VERSION, "name": self.name, "high": self._high.state()}
+
+    def restore(self, state: dict) -> None:
+        """Back to a `state` of a strategy of the same name built with the same plan and config."""
+        check_strategy_state(state, self.name)
+        self._high.restore(sc.mapping(state, "high", "strategy"), "strategy.high")
+        self._vm_memo = None
 
     def velocity_map(self, view: WorldView) -> np.ndarray:
         # eq. (6) is a function of the areas and the obstacles only: while they are the same (nobody
@@ -126,6 +140,16 @@ class MadaStrategy:
     def discarded_cells(self) -> dict[str, int]:
         """Cells the high-level planner discarded so far, by reason (``DISCARD_REASONS``)."""
         return dict(self._high.discarded_cells)
+
+
+STATE_VERSION = 1  # of a strategy's `state`
+
+
+def check_strategy_state(state: dict, name: str) -> None:
+    """The version and the strategy's name of a stored strategy state (a `StateError` otherwise)."""
+    sc.check_version(state, "strategy", STATE_VERSION)
+    if sc.text(state, "name", "strategy") != name:
+        raise sc.StateError(f"strategy: a state of {state['name']!r}, this planner runs {name!r}")
 
 
 def _array_key(a) -> tuple:

@@ -43,6 +43,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
+from common import state_codec as sc
 from common.errors import ConfigError, ScenarioError
 from common.robot import RobotConfig
 from common.sim.collision import BlockedField, discs_hit_blocked
@@ -122,6 +123,24 @@ class Crowd:
         self._dur_lo = np.array([s[0] for s in spans])
         self._dur_hi = np.array([s[1] for s in spans])
 
+    # -- snapshots: what moves (the rest follows from the set-up) ---------------------------------
+    _MOVING = (("pose", np.float64, 2), ("kind", np.int64, 1), ("remaining_s", np.float64, 1),
+               ("escape_ok", np.bool_, 1))
+
+    def state(self) -> dict:
+        return {name: getattr(self, name).copy() for name, _, _ in self._MOVING}
+
+    def restore(self, state: dict) -> None:
+        """The moving parts of a `state` of a crowd built alike (same people: shapes are checked)."""
+        where = f"simulator.{type(self).__name__}"
+        n = self.count
+        got = {}
+        for name, dtype, ndim in self._MOVING:
+            shape = (n, 3) if name == "pose" else (n, 2) if ndim == 2 else (n,)
+            got[name] = sc.array(state, name, where, dtype, shape).copy()
+        for name, value in got.items():
+            setattr(self, name, value)
+
     @property
     def count(self) -> int:
         return int(self.pose.shape[0])
@@ -172,7 +191,7 @@ class Crowd:
         its manoeuvre may not escape."""
         out = np.zeros(idx.size, dtype=bool)
         reg = self.region_of[idx]
-        bounds = getattr(self, "_rect_bounds", None)
+        bounds = self._rect_bounds
         if bounds is not None:  # every region is an axis-aligned rectangle: one vectorised test
             b = bounds[reg]
             x, y = nxt[:, 0], nxt[:, 1]

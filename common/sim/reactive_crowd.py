@@ -47,6 +47,8 @@ class ReactiveCrowd(Crowd):
         self.vel = np.zeros((n, 2))  # velocity, m/s
         self.aware_s = np.zeros(n)  # how much longer the robot is avoided, s
 
+    _MOVING = (*Crowd._MOVING, ("attentive", np.bool_, 1), ("vel", np.float64, 2), ("aware_s", np.float64, 1))
+
     @property
     def speed_cap_mps(self) -> float:
         return self.social.max_speed_factor * self.v_mps

@@ -29,6 +29,7 @@ from collections.abc import Sequence
 import numpy as np
 from shapely.geometry import Polygon
 
+from common import state_codec as sc
 from common.errors import ScenarioError
 from common.geometry import Pose2D, wrap_angle_rad
 from common.grid import GridMap
@@ -42,6 +43,7 @@ from common.sim.people import Crowd, person_speeds
 from common.sim.reactive_crowd import ReactiveCrowd
 
 CROWDS = ("paper", "reactive")
+_STATE_VERSION = 1  # of `Simulator.state`
 
 
 class Simulator:
@@ -90,27 +92,46 @@ class Simulator:
         self._crowd_next: Crowd | None = None  # the people's next step, drawn ahead (prepare_step)
 
     # -- snapshots (services/checkpoint.py) ----------------------------------
-    def __getstate__(self) -> dict:
-        """The world's state without what the grid and the config rebuild (the blocked field and
-        the laser's ray tables, ~11 MB on `small`); the RNG, robot and crowd travel whole."""
-        state = self.__dict__.copy()
-        state["_field"] = None
-        state["_laser"] = None
-        for name in ("_crowd", "_crowd_next"):
-            if state.get(name) is not None:
-                crowd = copy.copy(state[name])
-                crowd.field = None
-                state[name] = crowd
-        return state
+    def state(self) -> dict:
+        """What moves, as plain data: robot, clock, the RNG's state and the crowd (and its step drawn
+        ahead). The grid, the blocked field and the laser tables come from the set-up again."""
+        rng = self._rng.bit_generator.state
+        return {"v": _STATE_VERSION, "x": self._x, "y": self._y, "yaw": self._yaw, "v_mps": self._v,
+                "w_rps": self._w, "step": self._step,
+                "rng": {"state": str(rng["state"]["state"]), "inc": str(rng["state"]["inc"]),
+                        "has_uint32": int(rng["has_uint32"]), "uinteger": int(rng["uinteger"])},
+                "crowd": self._crowd.state(),
+                "crowd_next": None if self._crowd_next is None else self._crowd_next.state()}
 
-    def __setstate__(self, state: dict) -> None:
-        state.setdefault("_crowd_next", None)
-        self.__dict__.update(state)
-        self._field = BlockedField.from_grid(self.grid)
-        self._laser = LaserModel(self._field, self.cfg)
-        for crowd in (self._crowd, self._crowd_next):
-            if crowd is not None:
-                crowd.field = self._field
+    def restore(self, state: dict) -> None:
+        """Back to a `state` of a simulator built with the same set-up (the same grid, crowd and seed)."""
+        where = "simulator"
+        sc.check_version(state, where, _STATE_VERSION)
+        x, y, yaw = (sc.number(state, k, where) for k in ("x", "y", "yaw"))
+        v, w = sc.number(state, "v_mps", where), sc.number(state, "w_rps", where)
+        step = sc.integer(state, "step", where)
+        rng = sc.mapping(state, "rng", where)
+        try:
+            bits = {"bit_generator": "PCG64", "state": {"state": int(sc.text(rng, "state", "simulator.rng")),
+                                                        "inc": int(sc.text(rng, "inc", "simulator.rng"))},
+                    "has_uint32": sc.integer(rng, "has_uint32", "simulator.rng"),
+                    "uinteger": sc.integer(rng, "uinteger", "simulator.rng")}
+            gen = np.random.Generator(np.random.PCG64())
+            gen.bit_generator.state = bits
+        except (ValueError, TypeError, OverflowError) as exc:
+            raise sc.StateError(f"simulator.rng: not a PCG64 state ({exc})") from None
+        crowd = self._crowd
+        crowd.restore(sc.mapping(state, "crowd", where))
+        nxt_state = state.get("crowd_next")
+        nxt = None
+        if nxt_state is not None:
+            nxt = copy.copy(crowd)
+            nxt.restore(sc.mapping(state, "crowd_next", where))
+        if step < 0:
+            raise sc.StateError(f"simulator.step: {step} < 0")
+        self._x, self._y, self._yaw, self._v, self._w, self._step = x, y, yaw, v, w, step
+        self._rng.bit_generator.state = gen.bit_generator.state
+        self._crowd_next = nxt
 
     # -- state ---------------------------------------------------------------
     @property
@@ -164,7 +185,7 @@ class Simulator:
         simulator process uses it to compute step k+1 while the command of step k is on its way.
         """
         self.prepare_step()
-        ahead = object.__new__(Simulator)  # not copy.copy: __getstate__ drops the laser tables
+        ahead = object.__new__(Simulator)  # a shallow copy: the static parts are shared
         ahead.__dict__.update(self.__dict__)
         ahead._crowd_next = self._crowd_next  # the prepared step, taken by ``ahead.step``
         ahead.step(v_cmd_mps, w_cmd_rps)

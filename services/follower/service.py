@@ -20,10 +20,11 @@ from typing import ClassVar
 import numpy as np
 
 from common import messages as m
+from common import state_codec as sc
 from common.keys import Keys
 from common.mission.follower_stage import FollowerStage
 from common.mission.setup import MissionSetup
-from services.checkpoint import unpack_messages
+from services.checkpoint import pack_cache, unpack_cache, unpack_messages
 from services.lockstep import StepJoiner
 from services.runtime import Node, Pacer
 from services.service_base import (
@@ -40,6 +41,7 @@ from services.step_service import StepService, run_steps
 
 NAME = "follower"
 CACHE_STEPS = 8  # commands kept to answer a resent step
+_STATE_VERSION = 1  # of `FollowerState.state`
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -98,6 +100,16 @@ class FollowerState:
 
     def replay(self, k: int, record: dict) -> None:
         self.step(k, unpack_messages(record, self.RECORD))
+
+    def state(self) -> dict:
+        """The snapshot (services/checkpoint.py): the stage's state and the recent commands."""
+        return {"v": _STATE_VERSION, "stage": self.stage.state(), "cache": pack_cache(self.cache, m.encode)}
+
+    def restore(self, state: dict) -> None:
+        sc.check_version(state, "follower_state", _STATE_VERSION)
+        cache = unpack_cache(state, "follower_state", lambda raw: m.decode(raw, m.CmdVel))
+        self.stage.restore(sc.mapping(state, "stage", "follower_state"))
+        self.cache = cache
 
 
 def _stage(setup: MissionSetup) -> FollowerStage:

@@ -16,10 +16,11 @@ from collections.abc import Sequence
 from typing import ClassVar
 
 from common import messages as m
+from common import state_codec as sc
 from common.keys import Keys
 from common.mission.perception_stage import PerceptionOutput, PerceptionStage
 from common.mission.setup import MissionSetup
-from services.checkpoint import unpack_messages
+from services.checkpoint import pack_cache, read_last, unpack_cache, unpack_messages
 from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
 from services.service_base import (
@@ -35,6 +36,7 @@ from services.step_service import StepService, run_steps
 
 NAME = "perception"
 CACHE_STEPS = 8  # outputs kept to answer a resent step
+_STATE_VERSION = 1  # of `PerceptionState.state`
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -66,6 +68,33 @@ class PerceptionState:
     def replay(self, k: int, record: dict) -> None:
         msgs = unpack_messages(record, self.RECORD)
         self.step(k, msgs["scan"], msgs.get("restored"))
+
+    def state(self) -> dict:
+        """The snapshot (services/checkpoint.py): the stage's state, the recent outputs, the last step."""
+        return {"v": _STATE_VERSION, "stage": self.stage.state(),
+                "cache": pack_cache(self.cache, _encode_output),
+                "last": dict(self.last), "restored_cells": self.restored_cells}
+
+    def restore(self, state: dict) -> None:
+        where = "perception_state"
+        sc.check_version(state, where, _STATE_VERSION)
+        cache = unpack_cache(state, where, _decode_output)
+        last = read_last(state, where)
+        restored = sc.integer(state, "restored_cells", where)
+        self.stage.restore(sc.mapping(state, "stage", where))
+        self.cache, self.restored_cells = cache, restored
+        self.last.update(last)  # the same dict: the queryable holds it
+
+
+def _encode_output(out: PerceptionOutput) -> list[bytes]:
+    return [m.encode(out.obstacles), m.encode(out.areas), m.encode(out.observed), m.encode(out.points)]
+
+
+def _decode_output(raw) -> PerceptionOutput:
+    if not (isinstance(raw, list) and len(raw) == 4):
+        raise m.MessageError("expected [obstacles, areas, observed, points]")
+    return PerceptionOutput(m.decode(raw[0], m.Obstacles), m.decode(raw[1], m.DynamicAreas),
+                            m.decode(raw[2], m.ObservedDelta), m.decode(raw[3], m.ObstaclePoints))
 
 
 class PerceptionService(StepService):

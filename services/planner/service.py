@@ -19,11 +19,12 @@ from typing import ClassVar
 import numpy as np
 
 from common import messages as m
+from common import state_codec as sc
 from common.keys import Keys
 from common.message_rules import check_areas, check_observed
 from common.mission.planner_stage import PlannerOutput, PlannerStage
 from common.mission.setup import MissionSetup
-from services.checkpoint import unpack_messages
+from services.checkpoint import pack_cache, read_last, unpack_cache, unpack_messages
 from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
 from services.service_base import (
@@ -40,6 +41,7 @@ from services.step_service import StepService, run_steps
 
 NAME = "planner"
 CACHE_STEPS = 8  # outputs kept to answer a resent step
+_STATE_VERSION = 1  # of `PlannerState.state`
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -103,6 +105,39 @@ class PlannerState:
     def replay(self, k: int, record: dict) -> None:
         msgs = unpack_messages(record, self.RECORD)
         self.step(k, msgs, msgs.get("restored"))
+
+    def state(self) -> dict:
+        """The snapshot (services/checkpoint.py): the stage's state, the recent outputs, the last step
+        and the figure's trace."""
+        return {"v": _STATE_VERSION, "stage": self.stage.state(),
+                "cache": pack_cache(self.cache, _encode_output),
+                "last": dict(self.last), "restored_cells": self.restored_cells,
+                "trace": None if self.trace is None else self.trace.state()}
+
+    def restore(self, state: dict) -> None:
+        where = "planner_state"
+        sc.check_version(state, where, _STATE_VERSION)
+        cache = unpack_cache(state, where, _decode_output)
+        last = read_last(state, where)
+        restored = sc.integer(state, "restored_cells", where)
+        trace = state.get("trace")
+        if self.trace is not None and trace is not None:
+            self.trace.restore(sc.mapping(state, "trace", where))
+        self.stage.restore(sc.mapping(state, "stage", where))
+        self.cache, self.restored_cells = cache, restored
+        self.last.update(last)  # the same dict: the queryable holds it
+
+
+def _encode_output(out: PlannerOutput) -> list:
+    return [m.encode(out.goal), m.encode(out.path), m.encode(out.status), out.discarded_flat]
+
+
+def _decode_output(raw) -> PlannerOutput:
+    ok = isinstance(raw, list) and len(raw) == 4 and isinstance(raw[3], np.ndarray)
+    if not (ok and raw[3].dtype == np.int64 and raw[3].ndim == 1):
+        raise m.MessageError("expected [goal, path, status, discarded cells]")
+    goal, path = m.decode(raw[0], m.Goal), m.decode(raw[1], m.Path)
+    return PlannerOutput(goal, path, m.decode(raw[2], m.MissionStatus), raw[3])
 
 
 _RECORDED = ("pose", "obstacles", "areas", "observed")  # the inputs of a step, as logged
@@ -236,6 +271,22 @@ class _Trace:
         self.poses: list[tuple[float, float]] = []
         self.people: list[np.ndarray] = []
         self.areas: m.DynamicAreas | None = None
+
+    def state(self) -> dict:
+        return {"poses": np.asarray(self.poses, dtype=np.float64).reshape(-1, 2), "people": list(self.people),
+                "areas": None if self.areas is None else m.encode(self.areas)}
+
+    def restore(self, state: dict) -> None:
+        poses = sc.array(state, "poses", "planner_state.trace", np.float64, (None, 2))
+        people = sc.sequence(state, "people", "planner_state.trace")
+        where = "planner_state.trace.people"
+        people = [sc.array({"p": p}, "p", where, np.float64, (None, 2)) for p in people]
+        raw = state.get("areas")
+        try:
+            areas = None if raw is None else m.decode(raw, m.DynamicAreas)
+        except (m.MessageError, TypeError) as exc:
+            raise sc.StateError(f"planner_state.trace.areas: not valid ({exc})") from None
+        self.poses, self.people, self.areas = [tuple(p) for p in poses.tolist()], people, areas
 
     def add(self, pose: m.Pose, obstacles: m.Obstacles, areas: m.DynamicAreas) -> None:
         self.poses.append((pose.x_m, pose.y_m))

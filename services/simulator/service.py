@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from common import messages as m
+from common import state_codec as sc
 from common.errors import UserInputError
 from common.mission.config import MissionConfig
 from common.mission.setup import resolve_config, setup_from_grid
@@ -53,6 +54,7 @@ from services.service_config import ServiceConfig
 
 NAME = "simulator"
 PLANNING_SIDE = ("perception", "planner", "follower")
+_STATE_VERSION = 1  # of `SimulatorState.state`
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -133,6 +135,24 @@ class SimulatorState:
         for k, ms in planning:
             self.planning_ms[int(k)] = float(ms)
         self.side.advance(cmd, status, preview)
+
+    def state(self) -> dict:
+        """The snapshot (services/checkpoint.py): the side's state, the planning times, the start."""
+        return {"v": _STATE_VERSION, "side": self.side.state(),
+                "planning_ms": [[k, ms] for k, ms in self.planning_ms.items()],
+                "started_unix_s": self.started_unix_s, "started_step": self.started_step}
+
+    def restore(self, state: dict) -> None:
+        sc.check_version(state, "simulator_state", _STATE_VERSION)
+        planning = sc.sequence(state, "planning_ms", "simulator_state")
+        if not all(isinstance(p, list) and len(p) == 2 and type(p[0]) is int and type(p[1]) in (int, float)
+                   for p in planning):
+            raise sc.StateError("simulator_state.planning_ms: expected [[step, ms], ...]")
+        started_unix_s = sc.number(state, "started_unix_s", "simulator_state")
+        started_step = sc.integer(state, "started_step", "simulator_state")
+        self.side.restore(sc.mapping(state, "side", "simulator_state"))
+        self.planning_ms = {int(k): float(ms) for k, ms in planning}
+        self.started_unix_s, self.started_step = started_unix_s, started_step
 
     def replay(self, k: int, record: dict) -> None:
         msgs = unpack_messages(record, self.RECORD)
@@ -255,7 +275,7 @@ class _Steps:
             self.store.log_step(k, record)
         self.state.step(cmd, status, planning, preview)
         if self.store is not None:
-            self.store.step_done(k, time.perf_counter() - t0, lambda: self.state, self.log)
+            self.store.step_done(k, time.perf_counter() - t0, self.state.state, self.log)
 
 
 def _log_sensed(log, side: SimulationSide, sensed, robot_radius_m: float) -> None:

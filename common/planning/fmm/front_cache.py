@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common import state_codec as sc
 from common.cells import nonzero_rc
 from common.errors import PlanningError
 from common.grid import GridMap
@@ -58,6 +59,49 @@ class FrontCache:
 
     def clear(self) -> None:
         self.front = None
+
+    # -- snapshots (services/checkpoint.py) -----------------------------------------------------
+    def state(self) -> dict:
+        """The kept front as plain data: its key, window, speed, box, T, valid mask and corridor."""
+        f = self.front
+        if f is None:
+            return {"front": None}
+        shape, res, goal, order = f.key
+        corridor = None if f.corridor is None else [int(f.corridor[0]), int(f.corridor[1]), f.corridor[2]]
+        return {"front": {"shape": list(shape), "resolution_m": res, "goal": list(goal), "order": order,
+                          "win": list(f.win), "F": f.F, "box_rc": list(f.box_rc), "Td": f.Td,
+                          "valid": f.valid, "corridor": corridor}}
+
+    def restore(self, state: dict, where: str = "fronts") -> None:
+        """Back to a `state` (a `StateError` for one of the wrong layout)."""
+        if not isinstance(state, dict) or "front" not in state:
+            raise sc.StateError(f"{where}: expected a map with a front (or nil)")
+        f = state["front"]
+        if f is None:
+            self.clear()
+            return
+        where = f"{where}.front"
+        shape = _ints(sc.sequence(f, "shape", where), f"{where}.shape", 2)
+        goal = _ints(sc.sequence(f, "goal", where), f"{where}.goal", 2)
+        key = (shape, sc.number(f, "resolution_m", where), goal, sc.integer(f, "order", where))
+        win = _ints(sc.sequence(f, "win", where), f"{where}.win", 4)
+        F = sc.array(f, "F", where, np.float64, (win[1] - win[0], win[3] - win[2]))
+        box = _ints(sc.sequence(f, "box_rc", where), f"{where}.box_rc", 2)
+        Td = sc.array(f, "Td", where, np.float64, 2)
+        valid = sc.array(f, "valid", where, np.bool_, Td.shape)
+        corridor = None
+        if f.get("corridor") is not None:
+            c = sc.sequence(f, "corridor", where)
+            if not (len(c) == 3 and type(c[0]) is int and type(c[1]) is int):
+                raise sc.StateError(f"{where}.corridor: expected [row, col, mask]")
+            corridor = (c[0], c[1], sc.array({"mask": c[2]}, "mask", f"{where}.corridor", np.bool_, 2))
+        self.keep(Front(key, win, F, box, Td, valid, corridor))
+
+
+def _ints(v, where: str, n: int) -> tuple[int, ...]:
+    if not (isinstance(v, list) and len(v) == n and all(type(x) is int for x in v)):
+        raise sc.StateError(f"{where}: expected {n} integers")
+    return tuple(v)
 
 
 def in_corridor(F: np.ndarray, win: Window, corridor: Corridor) -> np.ndarray:
