@@ -39,9 +39,7 @@ class StateError(ValueError):
 # -- bytes --------------------------------------------------------------------------------------
 def _default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
-        a = obj
-        if a.dtype.byteorder == ">" or a.dtype.str not in DTYPES:
-            a = a.astype(a.dtype.newbyteorder("<")) if a.dtype.kind in "iuf" else a
+        a = obj.astype(obj.dtype.newbyteorder("<")) if obj.dtype.byteorder == ">" else obj
         if a.dtype.str not in DTYPES:
             raise StateError(f"an array of dtype {obj.dtype} cannot be stored in a state")
         data = np.packbits(a.ravel()).tobytes() if a.dtype == np.bool_ else np.ascontiguousarray(a).tobytes()
@@ -192,6 +190,6 @@ def _as_array(v: Any, name: str, dtype: Any, shape) -> np.ndarray:
     elif shape is not None:
         ok = v.ndim == len(shape) and all(s is None or s == n for s, n in zip(shape, v.shape, strict=False))
         if not ok:
-            want = tuple("*" if s is None else s for s in shape)
-            raise StateError(f"{name}: expected shape {want}, got {v.shape}")
+            want = ", ".join("*" if s is None else str(s) for s in shape)
+            raise StateError(f"{name}: expected shape ({want}), got {v.shape}")
     return v

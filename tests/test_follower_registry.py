@@ -74,11 +74,10 @@ def test_a_follower_name_registered_twice_is_refused():
 
 
 def test_a_follower_stage_snapshot_is_a_versioned_dict_of_plain_data():
-    """FollowerStage pickles `{"v": 1, ...}` with the follower's `state()`, not its private attributes,
-    and a restored stage gives the same commands."""
-    import pickle
-
+    """FollowerStage.state is `{"v": 2, ...}` with the follower's `state()`, not its private attributes,
+    and a stage restored from it (through msgpack) gives the same commands."""
     from common import messages as m
+    from common import state_codec as sc
     from common.mission.follower_stage import FollowerStage
 
     plan = tiny_plan()
@@ -88,11 +87,12 @@ def test_a_follower_stage_snapshot_is_a_versioned_dict_of_plain_data():
     pose = m.Pose(stamp_s=0.0, step=0, x_m=0.2, y_m=0.2, yaw_rad=0.0, v_mps=0.0, w_rps=0.0)
     points = m.ObstaclePoints(stamp_s=0.0, step=0, points_xy=np.zeros((0, 2)))
     stage.update(pose, path, points)
-    state = stage.__getstate__()
-    assert state["v"] == 1 and state["follower"] == "paper"
+    state = stage.state()
+    assert state["v"] == 2 and state["follower"] == "paper"
     assert set(state["follower_state"]) >= {"idx", "path"}
-    copy = pickle.loads(pickle.dumps(stage))
+    copy = FollowerStage(plan, robot=RobotConfig(), follower="paper", dt_s=0.1)
+    copy.restore(sc.unpack(sc.pack(state)))
     pose1 = m.Pose(stamp_s=0.1, step=1, x_m=0.25, y_m=0.21, yaw_rad=0.1, v_mps=0.2, w_rps=0.0)
     assert copy.update(pose1, path, points) == stage.update(pose1, path, points)
-    with pytest.raises(ValueError, match="version"):
-        FollowerStage.__new__(FollowerStage).__setstate__({**state, "v": 0})
+    with pytest.raises(sc.StateError, match="version"):
+        copy.restore({**state, "v": 1})

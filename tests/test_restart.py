@@ -27,6 +27,7 @@ from process_tools import pid_of  # tests/ is on sys.path (pytest prepend mode)
 from rerun.chunk import RrdReader
 
 from common import messages as m
+from common import state_codec as sc
 from common.errors import UserInputError
 from common.keys import Keys
 from common.mission.config import MissionConfig
@@ -392,7 +393,7 @@ def _follower_store(tmp_path: Path, **kw) -> StateStore:
                       fingerprint=fingerprint(setup.cfg.to_json()))
 
 
-def test_a_snapshot_not_signed_with_the_state_key_is_refused_before_it_is_unpickled(tmp_path):
+def test_a_snapshot_not_signed_with_the_state_key_is_refused_before_it_is_read(tmp_path):
     import pickle
 
     marker = tmp_path / "pwned"
@@ -402,7 +403,7 @@ def test_a_snapshot_not_signed_with_the_state_key_is_refused_before_it_is_unpick
     store.snap_path.write_bytes(pickle.dumps({"header": {}, "step": 0, "state": _Payload(marker)}))
     with pytest.raises(UserInputError, match="not a mada snapshot"):
         _follower_store(tmp_path).load()
-    # the format-2 layout with a valid-looking header but no key: the signature does not match
+    # the format-3 layout with a valid-looking header but no key: the signature does not match
     good = _follower_store(tmp_path)
     good.snap_path.unlink()
     good.load()
@@ -410,11 +411,11 @@ def test_a_snapshot_not_signed_with_the_state_key_is_refused_before_it_is_unpick
     good.close()
     data = bytearray(good.snap_path.read_bytes())
     evil = pickle.dumps(_Payload(marker))
-    head_end = len(data) - len(pickle.dumps({"x": 1}, protocol=5))
+    head_end = len(data) - len(sc.pack({"x": 1}))
     good.snap_path.write_bytes(bytes(data[:head_end]) + evil)
     with pytest.raises(UserInputError, match="not signed with this machine's state key"):
         _follower_store(tmp_path).load()
-    assert not marker.exists()
+    assert not marker.exists()  # (and a signed pickle is not msgpack: tests/test_checkpoint_state.py)
     # the key must live outside the state folder
     with pytest.raises(UserInputError, match="must not lie inside the state folder"):
         _follower_store(tmp_path, key_file=tmp_path / "state" / "key")

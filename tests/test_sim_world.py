@@ -65,15 +65,22 @@ def test_drawing_the_people_ahead_changes_nothing():
             assert x.tobytes() == y.tobytes()
 
 
-def test_a_snapshot_taken_after_drawing_ahead_resumes_identically():
-    import pickle
+@pytest.mark.parametrize("crowd", ["paper", "reactive"])
+def test_a_snapshot_taken_after_drawing_ahead_resumes_identically(crowd):
+    from common import state_codec as sc
 
-    sim = Simulator(hall(), robot=RobotConfig(), start=Pose2D(2.5, 4.0, 0.0), people_regions=REGIONS,
-                    n_people=12, speed="fast", seed=5)
+    def build(seed):
+        return Simulator(hall(), robot=RobotConfig(), start=Pose2D(2.5, 4.0, 0.0), people_regions=REGIONS,
+                         n_people=12, speed="fast", seed=seed, crowd=crowd)
+
+    sim = build(5)
     for _ in range(20):
         sim.step(0.3, 0.1)
     sim.prepare_step()
-    twin = pickle.loads(pickle.dumps(sim))
+    state = sim.state()
+    assert state["crowd_next"] is not None  # the people's next step, drawn ahead, is part of the state
+    twin = build(99)  # another seed: everything that moves comes from the state
+    twin.restore(sc.unpack(sc.pack(state)))
     for _ in range(20):
         sim.step(0.3, -0.1)
         twin.step(0.3, -0.1)
