@@ -14,23 +14,22 @@ keeps, in ``DIR/<mission_id>/``:
   than its header, or a payload that runs past the end of the file): it is cut off on load. Any
   other damage (a CRC that does not match a complete header or payload) is refused with one line,
   never silently dropped.
-- ``<service>.snap``, a snapshot of the service's whole state after some step j (format 2):
-  ``MADASNP2``, a msgpack header (format, service, mission id, fingerprint, step), an HMAC-SHA256 of
-  everything else under the *state key*, and the pickled state. The key is kept outside the state
-  folder (``--state-key FILE`` / ``MADA_STATE_KEY_FILE``, default ``~/.config/mada/state.key``,
-  created with mode 0600 on first use), and the HMAC is checked before a single byte is unpickled:
-  a snapshot written by anyone without the key (e.g. a pickle with ``__reduce__`` dropped into the
-  state folder) is refused, not run. Written to a temporary file and ``os.replace``d (a kill
-  mid-write leaves the previous snapshot). It is taken once the steps since the last one cost
-  ``snapshot_s`` seconds of computation (which bounds the replay on restart) or the log grew past
-  ``snapshot_log_bytes``. What every process rebuilds from the mission configuration (the set-up:
-  offline plan, map, target) is not written but pickled as a reference (a persistent id) and bound
-  to the restarted process's own copy.
-
-Pickle stays (with the signature) because the snapshots hold whole stage objects (the planner's
-strategy, its FMM front, the tracker, the dynamic-area memory): a schema of every field of those
-is the larger change, and the signature already keeps code out of anything the service did not
-write itself.
+- ``<service>.snap``, a snapshot of the service's whole state after some step j (format 3):
+  ``MADASNP3``, a msgpack header (format, service, mission id, fingerprint, step, snapshot format),
+  an HMAC-SHA256 of everything else under the *state key*, and the state: the msgpack of the
+  service's ``state()`` dict (`common.state_codec`: plain values and numpy arrays as
+  ``[dtype, shape, bytes]`` with the dtype from an allow-list). Each stage writes its own versioned
+  dict (``v``) and reads it back with ``restore(state)`` on a stage the restarted process built from
+  its own set-up, so nothing of the set-up (offline plan, map, target) is written and nothing in a
+  snapshot can run code, even for someone who has the key; an unknown version or a field of the
+  wrong type, dtype or shape is refused with one line (`resume`). The HMAC stays for integrity: the
+  key is kept outside the state folder (``--state-key FILE`` / ``MADA_STATE_KEY_FILE``, default
+  ``~/.config/mada/state.key``, created with mode 0600 on first use) and checked before the state is
+  parsed. Written to a temporary file and ``os.replace``d (a kill mid-write leaves the previous
+  snapshot). It is taken once the steps since the last one cost ``snapshot_s`` seconds of
+  computation (which bounds the replay on restart) or the log grew past ``snapshot_log_bytes``.
+  A snapshot of format 2 (the pickled stage objects of earlier versions) is refused with one line:
+  delete the state folder, or start a fresh mission.
 
 On start ``StateStore.load`` gives the snapshot and the steps logged after it; the service
 replays them through the same stage code (nothing published, nothing recorded) and goes on after
@@ -40,9 +39,9 @@ had happened (``tests/test_restart.py`` compares with the uninterrupted in-proce
 that continues a snapshot that is missing (or older than the one it names), or a snapshot without
 its log, is refused with one line: the service never resumes on a state other than the one it had.
 
-Why a log and not a snapshot of every step: a snapshot of the planner on `small` is ~9 MB (its
-strategy keeps grids derived from the plan) and takes 5-25 ms to pickle; a step record is a few
-kB and costs a fraction of a millisecond (figures in docs/reliability.md).
+Why a log and not a snapshot of every step: a snapshot of the planner on `small` is ~1 MB (its
+observed map, tried discs, FMM front and recent outputs) and takes ~3 ms to write; a step record is
+a few kB and costs a fraction of a millisecond (figures in docs/reliability.md).
 
 The files survive a process crash (kill -9: written data is in the page cache). They are not
 fsynced: a power cut may lose the last steps.
