@@ -309,3 +309,30 @@ def test_a_simulator_on_a_snapshot_of_an_unknown_version_exits_with_one_line(tmp
     assert len(errors) == 1 and "state version 99" in errors[0], proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "out" / "summary.json").exists()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.lists(st.integers(0, 47), max_size=12)), max_size=8))
+def test_an_observed_map_restored_from_its_state_has_the_same_cells_and_counts(ops):
+    from common.grid import GridMap
+    from common.perception.visibility import ObservedMap
+
+    occupied = np.zeros((6, 8), dtype=bool)
+    occupied[0, :] = True
+    grid = GridMap(name="t", free=~occupied, occupied=occupied, resolution_m=0.1)
+    target = grid.free.copy()
+    a = ObservedMap(grid, target)
+    for observe, cells in ops:
+        if observe:
+            a.mark_observed(np.array(cells, dtype=np.int64))
+        else:
+            mask = np.zeros(target.size, dtype=bool)
+            mask[cells] = True
+            a.discard(mask.reshape(target.shape))
+    b = ObservedMap(grid, target)
+    b.restore(sc.unpack(sc.pack({"m": a.state()}))["m"])
+    assert (b.observed_count, b.target_count) == (a.observed_count, a.target_count)
+    for name in ("observed", "discarded", "remaining"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    more = np.arange(0, 48, 5, dtype=np.int64)
+    assert a.mark_observed(more) == b.mark_observed(more)

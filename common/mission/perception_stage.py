@@ -14,6 +14,7 @@ from common import messages as m
 from common import state_codec as sc
 from common.mission.convert import scan_of, scan_pose_of
 from common.offline.plan import OfflinePlan
+from common.perception.area_state import builder_state, restore_builder
 from common.perception.detection import DetectionConfig, detect_obstacles
 from common.perception.dynamic_areas import DynamicAreaBuilder, DynamicAreaConfig
 from common.perception.tracking import Tracker, TrackerConfig
@@ -54,7 +55,7 @@ class PerceptionStage:
     def state(self) -> dict:
         """The observed cells, the tracks and the dynamic-area memory, as plain data."""
         return {"v": _STATE_VERSION, "observed": self.observed.state(), "tracker": self._tracker.state(),
-                "areas": self._areas.state()}
+                "areas": builder_state(self._areas)}
 
     def restore(self, state: dict) -> None:
         """Back to a `state` of a stage built from the same plan, target and config.
@@ -67,7 +68,7 @@ class PerceptionStage:
         tracker = Tracker(self._cfg.tracking)
         tracker.restore(sc.mapping(state, "tracker", where), f"{where}.tracker")
         areas = DynamicAreaBuilder(self._plan.grid, self._cfg.areas)
-        areas.restore(sc.mapping(state, "areas", where), f"{where}.areas")
+        restore_builder(areas, sc.mapping(state, "areas", where), f"{where}.areas")
         self.observed.restore(sc.mapping(state, "observed", where), f"{where}.observed")
         self._tracker, self._areas = tracker, areas
         self.tracks, self.areas = tracker.tracks, ()

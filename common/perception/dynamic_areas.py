@@ -43,7 +43,6 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from common import state_codec as sc
 from common.cells import nonzero_rc
 from common.defaults import MEMORY_MODE, MEMORY_MODES, O_TH
 from common.errors import ConfigError
@@ -366,48 +365,6 @@ class DynamicAreaBuilder:
         self.forgotten_track_ids: tuple[int, ...] = ()  # dead tracks with no points left (mode (iii))
         # the last merge: (its polygons, their members, the merged polygons, their members)
         self._merge_memo: tuple | None = None
-
-    # -- snapshots: the memory as plain data ------------------------------------------------------
-    def state(self) -> dict:
-        """The per-track hulls, the forgetting cuts (mode iii) and hidden marks (mode ii), the cycle.
-
-        Not kept: the rasters, the merge memo and each hull's buffered polygon, pure caches that the
-        next `update` rebuilds from the same inputs (the same values), and the last cycle's outputs.
-        """
-        return {
-            "cycle": self._cycle,
-            "geom": [[tid, g.first_stamp, g.cut_stamp, g.n, g.hull_xy] for tid, g in self._geom.items()],
-            "cut": [[tid, cut] for tid, cut in self._cut.items()],
-            "hidden": [[tid, rev, cut] for tid, (rev, cut) in self._hidden.items()],
-        }
-
-    def restore(self, state: dict, where: str = "dynamic_areas") -> None:
-        """Back to a `state` of a builder of the same grid and config."""
-        cycle = sc.integer(state, "cycle", where)
-        geom: dict[int, _TrackGeom] = {}
-        for row in sc.sequence(state, "geom", where):
-            ok = (isinstance(row, list) and len(row) == 5 and type(row[0]) is int and type(row[3]) is int
-                  and all(type(v) in (int, float) for v in row[1:3]))
-            if not ok:
-                raise sc.StateError(f"{where}.geom: expected [[track, first, cut, n, hull], ...]")
-            hull = sc.array({"hull": row[4]}, "hull", f"{where}.geom[{row[0]}]", np.float64, (None, 2))
-            geom[row[0]] = _TrackGeom(float(row[1]), float(row[2]), row[3], hull)
-        cut = {}
-        for row in sc.sequence(state, "cut", where):
-            if not (isinstance(row, list) and len(row) == 2 and type(row[0]) is int
-                    and type(row[1]) in (int, float)):
-                raise sc.StateError(f"{where}.cut: expected [[track, stamp], ...]")
-            cut[row[0]] = float(row[1])
-        hidden = {}
-        for row in sc.sequence(state, "hidden", where):
-            ok = (isinstance(row, list) and len(row) == 3 and type(row[0]) is int and type(row[1]) is int
-                  and type(row[2]) in (int, float))
-            if not ok:
-                raise sc.StateError(f"{where}.hidden: expected [[track, revision, cut], ...]")
-            hidden[row[0]] = (row[1], float(row[2]))
-        self._geom, self._cut, self._hidden, self._cycle = geom, cut, hidden, cycle
-        self._raster, self._raster_obj, self._merge_memo = {}, {}, None
-        self.hidden_areas, self.obstacles, self.forgotten_track_ids = (), ObstacleSet.empty(), ()
 
     # -- per-track hulls ----------------------------------------------------------
     def _track_geom(self, t: Track) -> _TrackGeom | None:

@@ -9,17 +9,13 @@ out and rebuilt by the next call from the same inputs.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from common import state_codec as sc
 from common.messages import DISCARD_REASONS
 from common.planning.goals import GoalDecision, _Goal
-
-if TYPE_CHECKING:
-    from common.planning.high_level import HighLevelPlanner
-    from common.planning.standpoints import TriedStandpoints
 
 GOAL_KINDS = ("x_p", "group", "lookout")
 REASONS = ("new", "kept", "waiting", "none_reachable", "complete")
@@ -38,7 +34,7 @@ def _floats(v: Any, where: str, n: int) -> tuple[float, float]:
 
 
 # -- Alg. 2's tried discs -----------------------------------------------------------------------
-def restore_mask(tried: TriedStandpoints, state: dict, key: str, where: str) -> None:
+def restore_mask(tried: Any, state: dict, key: str, where: str) -> None:
     tried.flat[:] = sc.array(state, key, where, np.bool_, tried.flat.shape)
 
 
@@ -83,7 +79,7 @@ def restore_goal(state: Any, where: str, shape: tuple[int, int]) -> _Goal | None
 
 
 # -- the high-level planner ---------------------------------------------------------------------
-def high_level_state(hl: HighLevelPlanner) -> dict:
+def high_level_state(hl: Any) -> dict:
     return {
         "tried": hl._tried.flat.copy(), "lookouts": hl._lookouts.flat.copy(), "looked": sorted(hl._looked),
         "look_ended_s": hl._look_ended_s, "static_reach": hl._static_reach, "goal": goal_state(hl._goal),
@@ -91,7 +87,7 @@ def high_level_state(hl: HighLevelPlanner) -> dict:
     }
 
 
-def restore_high_level(hl: HighLevelPlanner, state: dict, where: str = "high_level") -> None:
+def restore_high_level(hl: Any, state: dict, where: str = "high_level") -> None:
     shape = hl._shape
     n = shape[0] * shape[1]
     looked = _ints(sc.sequence(state, "looked", where), f"{where}.looked")
