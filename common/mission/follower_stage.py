@@ -122,8 +122,9 @@ def tracked_people(people: m.Obstacles | None) -> TrackedPeople:
 
 
 def _follower_state(got: dict, fresh: dict) -> dict:
-    """A follower's stored `state()` checked against a fresh one's keys: numbers, None or float64 /
-    int64 arrays (a path [N, 2], a point [2], other arrays 1-D)."""
+    """A follower's stored `state()` checked against a fresh one's: the same keys, numbers, None or
+    arrays of the fresh one's dtype (float64 where it holds None; a path [N, 2], a point [2], other
+    arrays 1-D)."""
     where = "follower_stage.follower_state"
     if set(got) != set(fresh):
         raise sc.StateError(f"{where}: keys {sorted(got)}, expected {sorted(fresh)}")
@@ -131,7 +132,8 @@ def _follower_state(got: dict, fresh: dict) -> dict:
     for key, value in got.items():
         if isinstance(value, np.ndarray):
             shape = (None, 2) if key == "path" else (2,) if key.endswith("_xy") else (None,)
-            dtype = value.dtype if value.dtype in (np.float64, np.int64) else np.float64
+            like = fresh[key]
+            dtype = like.dtype if isinstance(like, np.ndarray) else np.float64
             value = sc.array(got, key, where, dtype, shape)
         elif value is not None and type(value) not in (bool, int, float):
             raise sc.StateError(f"{where}.{key}: expected a number, an array or nil, "
