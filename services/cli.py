@@ -181,11 +181,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "config", None) is not None:
-        defaults, extra = config_defaults(args.config)
+        defaults, _ = config_defaults(args.config)
         sub = parser._subparsers._group_actions[0].choices[args.command]  # type: ignore[union-attr]
         sub.set_defaults(**defaults)
         args = parser.parse_args(argv)
-        args.config_extra = extra
     return args
 
 

@@ -36,6 +36,7 @@ from common.keys import Keys
 from services.access import RunAccess
 from services.cpu_latency import ENV, CpuLatencyHold, parse_latency
 from services.mission_cmd import live_viewer, viewer_command
+from services.mission_options import mission_argv
 from services.output_files import OutLock, check_writable
 from services.runtime import Node, free_tcp_port, loopback_endpoint
 
@@ -70,47 +71,6 @@ def restart_settings(args: argparse.Namespace) -> tuple[int, Path | None, bool]:
     if default:
         state_dir = Path(args.out) / "state"
     return restart, state_dir, default
-
-
-def mission_argv(args: argparse.Namespace) -> list[str]:
-    """The mission options of `mada up`, forwarded to the simulator."""
-    out = [
-        "--map",
-        args.map,
-        "--strategy",
-        args.strategy,
-        "--follower",
-        args.follower,
-        "--obstacle-speed",
-        args.obstacle_speed,
-        "--seed",
-        str(args.seed),
-        "--max-time",
-        str(args.max_time),
-        "--o-th",
-        str(args.o_th),
-        "--safety-factor",
-        str(args.safety_factor),
-        "--memory-mode",
-        args.memory_mode,
-        "--projection",
-        str(args.projection),
-        "--safety-layer",
-        args.safety_layer,
-        "--crowd",
-        args.crowd,
-        "--attentiveness",
-        str(args.attentiveness),
-    ]
-    if args.obstacles is not None:
-        out += ["--obstacles", str(args.obstacles)]
-    if args.visibility is not None:
-        out += ["--visibility", str(args.visibility)]
-    if args.start is not None:
-        out += ["--start", args.start]
-    if getattr(args, "config", None) is not None:
-        out += ["--config", str(args.config)]  # its fields without an option (the rest is above)
-    return out
 
 
 def cpu_latency_setting(args: argparse.Namespace) -> int | None:

@@ -1,31 +1,28 @@
-"""The mission options shared by `mada mission`, `mada up` and the services, and `--config FILE.toml`.
+"""The mission options shared by `mada mission`, `mada up` and the simulator and bridge services, and
+`--config FILE.toml`.
 
-Each option is a `MissionConfig` field (`_OPTION_OF`) and takes its default from that field, so a
-default is written once (in `common.mission.config`, the paper's values in `common.defaults`).
-Light imports only: `mada --help` never imports the planners or zenoh.
+Every option is a key of the mission configuration (`common.mission.config_keys`): a field of
+`MissionConfig` or of one of its sections, with the field's default and its comment as help. So a
+field added to a component's config is an option with no line here; a default is written once, in
+the field (the paper's values in `common.defaults`).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import difflib
 import tomllib
 from pathlib import Path
 from types import MappingProxyType
 
-from common.defaults import MEMORY_MODES
-from common.errors import ConfigError
-from common.mission.config import CROWDS, OBSTACLE_SPEEDS, MissionConfig
+from common.errors import ConfigError, UserInputError
+from common.follower import FOLLOWERS
+from common.mission.config import SECTIONS, MissionConfig, bound_keys, flatten
+from common.mission.config_keys import ConfigKey, config_keys, parse_on_off
+from common.planning.strategies import STRATEGIES
 
-# every MissionConfig field with a plain default (the robot has a factory): the options' defaults
-_DEFAULT = MappingProxyType(
-    {f.name: f.default for f in dataclasses.fields(MissionConfig) if f.default is not dataclasses.MISSING}
-)
-# The registries' names (common.planning.strategies.STRATEGIES, common.follower.FOLLOWERS), spelled
-# here so that `mada --help` does not import the planners; tests/test_cli.py checks they agree.
-STRATEGY_NAMES = ("mada", "madp", "greedy", "m-sfmm", "mada-sfmm", "cbdb", "dd")
-FOLLOWER_NAMES = ("paper", "dwa")
+STRATEGY_NAMES = tuple(STRATEGIES)  # the registries' names (the --strategy and --follower choices)
+FOLLOWER_NAMES = tuple(FOLLOWERS)
 # a running viewer's default address (`rerun` with no arguments listens there)
 VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 
@@ -92,103 +89,80 @@ def _add_config_option(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="FILE.toml",
-        help="mission parameters from a TOML file, with the keys of a sweep's [base] (MissionConfig "
-        "fields: map, strategy, seed, max_time_s, o_th, ...); options given on the command line win",
+        help="mission parameters from a TOML file, with the keys of a sweep's [base]: the options' names "
+        "with underscores (map, seed, max_time_s, o_th, ...) and section tables ([paper_follower], "
+        "[sim], ...); options given on the command line win",
     )
 
 
 def _add_mission_fields(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--map", default=_DEFAULT["map"],
-        help="small | large | PATH.toml (scenario, see docs/scenarios.md) | PATH.yaml (ROS map)",
-    )
-    p.add_argument(
-        "--strategy", default=_DEFAULT["strategy"], choices=STRATEGY_NAMES,
-        help="planning strategy: mada (the paper's method), madp (MADA with whole partitions as "
-        "dynamic areas), greedy (nearest unseen cell, no dynamic areas), m-sfmm / mada-sfmm "
-        "(social FMM, Sec. 8.4.2), cbdb (Sec. 8.4.1), dd (Dijkstra + DWA, Sec. 8.3.2)",
-    )
-    p.add_argument(
-        "--follower", default=_DEFAULT["follower"], choices=FOLLOWER_NAMES,
-        help="path follower: paper (Alg. 4-5) or dwa (dynamic window)",
-    )
-    p.add_argument(
-        "--obstacles",
-        type=_non_negative_int,
-        default=_DEFAULT["obstacles"],
-        metavar="N",
-        help="number of people (default: the scenario's non-dense preset)",
-    )
-    p.add_argument(
-        "--obstacle-speed", choices=OBSTACLE_SPEEDS, default=_DEFAULT["obstacle_speed"],
-        help="people's speed: slow (a third of the robot's) or fast (the robot's), Sec. 8.1.2",
-    )
-    p.add_argument("--seed", type=_non_negative_int, default=_DEFAULT["seed"], metavar="N",
-                   help="seeds the people and their placement")
-    p.add_argument("--max-time", type=_positive_float, default=_DEFAULT["max_time_s"], metavar="S",
-                   help="time limit, simulated seconds")
-    p.add_argument("--o-th", type=_fraction, default=_DEFAULT["o_th"], metavar="F",
-                   help="occupancy threshold O_th as a fraction (Sec. 7.2.2)")
-    p.add_argument("--safety-factor", type=float, default=_DEFAULT["safety_factor"], metavar="K",
-                   help="safety distance in robot radii (Sec. 8.2.3)")
-    p.add_argument(
-        "--memory-mode",
-        default=_DEFAULT["memory_mode"],
-        choices=MEMORY_MODES,
-        help="what the robot remembers of the dynamic areas out of sight (Sec. 8.2.4)",
-    )
-    p.add_argument("--projection", type=float, default=_DEFAULT["projection_s"], metavar="S",
-                   help="obstacle motion projection horizon, seconds; 0 = off (Sec. 8.3.1)")
-    p.add_argument(
-        "--safety-layer", choices=("on", "off"), default="on" if _DEFAULT["safety_layer"] else "off",
-        help="the people-aware safety layer after the follower: evade a person about to walk into "
-        "the robot instead of stopping in its way (common/follower/people_safety.py)",
-    )
-    p.add_argument(
-        "--crowd", choices=CROWDS, default=_DEFAULT["crowd"],
-        help="the people: paper (random manoeuvres that ignore the robot, Sec. 8.1.2) or reactive "
-        "(social forces: they avoid each other, and the robot once they see it)",
-    )
-    p.add_argument("--attentiveness", type=_fraction, default=_DEFAULT["attentiveness"], metavar="F",
-                   help="reactive crowd: share of the people who avoid the robot once they see it")
-    p.add_argument("--visibility", type=_positive_float, default=_DEFAULT["visibility_range_m"], metavar="M",
-                   help="monitoring range r_v, metres (default: the scenario's)")
-    p.add_argument(
-        "--start", default=_DEFAULT["start"], metavar="X,Y[,YAW]",
-        help="robot start x,y[,yaw] in map metres (default: the scenario's)",
-    )
-    p.add_argument(
-        "--fmm-corridor",
-        action="store_true",
-        help="fresh FMM fronts on big windows run in a coarse corridor first (faster, approximate)",
-    )
+    groups: dict[str, argparse._ArgumentGroup] = {}
+    classes = dict(SECTIONS)
+    for key in config_keys():
+        target: argparse.ArgumentParser | argparse._ArgumentGroup = p
+        if key.section is not None:
+            if key.section not in groups:
+                doc = (classes[key.section].__doc__ or "").strip().splitlines()
+                title = f"{key.section} ({classes[key.section].__name__})"
+                groups[key.section] = p.add_argument_group(title, doc[0] if doc and not doc[0].startswith(
+                    classes[key.section].__name__ + "(") else None)
+            target = groups[key.section]
+        help_text = key.help.replace("%", "%%")
+        if key.flag:
+            target.add_argument(key.option, dest=key.dest, action="store_true", help=help_text)
+        elif key.kind == "bool":
+            target.add_argument(key.option, dest=key.dest, choices=("on", "off"),
+                                default="on" if key.default else "off", help=help_text)
+        else:
+            metavar = None if key.choices else key.metavar or _METAVARS[key.kind]
+            target.add_argument(key.option, dest=key.dest, type=_option_type(key), default=key.default,
+                                choices=key.choices, metavar=metavar, help=help_text)
+
+
+_METAVARS = MappingProxyType({"int": "N", "float": "X", "floats": "A,B", "str": "NAME", "pose": "X,Y[,YAW]"})
+
+
+def _option_type(key: ConfigKey):
+    def parse(text: str):
+        try:
+            value = key.parse(text)
+            key.check(value)
+        except UserInputError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return value
+
+    parse.__name__ = key.kind  # argparse's "invalid <kind> value"
+    return parse
 
 
 def mission_config_from_args(args: argparse.Namespace) -> MissionConfig:
-    """The MissionConfig of the mission options (and of the ``--config`` file's other fields)."""
-    from common.maps.scenario import parse_start
+    """The MissionConfig of the mission options (a ``--config`` file's values are their defaults)."""
+    values = {}
+    for key in config_keys():
+        value = getattr(args, key.dest, key.default)
+        if key.kind == "bool" and not key.flag:
+            value = parse_on_off(value, key.option)  # the option says on / off
+        values[key.key] = value
+    return MissionConfig.from_dict(values)
 
-    values = {name: getattr(args, dest) for name, dest in _OPTION_OF.items()}
-    values["safety_layer"] = values["safety_layer"] in ("on", True)  # the option says on / off
-    if values["start"] is not None:
-        pose = parse_start(values["start"])
-        values["start"] = (pose.x_m, pose.y_m, pose.yaw_rad)
-    return MissionConfig(**values, **config_extra(args))
+
+def mission_argv(args: argparse.Namespace) -> list[str]:
+    """The mission options of ``args`` that differ from their defaults, as a command line (what
+    `mada up` passes on to the simulator)."""
+    out: list[str] = []
+    for key in config_keys():
+        value = getattr(args, key.dest, key.default)
+        if key.flag:
+            out += [key.option] if value else []
+        elif key.format(value) != key.format(key.default):
+            out += [key.option, key.format(value)]
+    return out
 
 
 # -- --config FILE.toml ---------------------------------------------------------------------------
-# MissionConfig field -> the option's dest, for the fields that have an option
-_OPTION_OF = {
-    "map": "map", "strategy": "strategy", "follower": "follower", "obstacles": "obstacles",
-    "obstacle_speed": "obstacle_speed", "seed": "seed", "max_time_s": "max_time", "o_th": "o_th",
-    "safety_factor": "safety_factor", "memory_mode": "memory_mode", "projection_s": "projection",
-    "visibility_range_m": "visibility", "start": "start", "fmm_corridor": "fmm_corridor",
-    "safety_layer": "safety_layer", "crowd": "crowd", "attentiveness": "attentiveness",
-}
-
-
 def read_config_file(path: Path) -> dict:
-    """The mission table of a ``--config`` file: top-level MissionConfig keys, or a ``[base]`` table."""
+    """The mission keys of a ``--config`` file, flat: top-level keys and section tables
+    (``[paper_follower]`` or ``paper_follower.turn_gain = ...``), or an experiment's ``[base]``."""
     try:
         data = tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -197,17 +171,23 @@ def read_config_file(path: Path) -> dict:
         raise ConfigError(f"--config {path}: not a readable TOML file ({exc})") from None
     if set(data) == {"base"} or ("base" in data and isinstance(data["base"], dict) and "grid" in data):
         data = data["base"]  # an experiment file: its shared mission
-    known = {f.name for f in dataclasses.fields(MissionConfig)} - {"robot"}
-    unknown = sorted(set(data) - known)
+    data = flatten(data)
+    known = sorted(k.key for k in config_keys())
+    bound = bound_keys()
+    for key in data:
+        if key in bound:
+            raise ConfigError(f"--config {path}: {key} is not a setting of its own: the mission sets it "
+                              f"from {bound[key]}")
+    unknown = sorted(set(data) - set(known))
     if unknown:
-        close = difflib.get_close_matches(unknown[0], sorted(known), n=1)
+        close = difflib.get_close_matches(unknown[0], known, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise ConfigError(f"--config {path}: unknown key(s) {', '.join(unknown)}{hint}")
     return data
 
 
 def config_defaults(path: Path) -> tuple[dict, dict]:
-    """(option defaults, MissionConfig fields without an option) of a ``--config`` file."""
+    """(option defaults by dest, {}) of a ``--config`` file: every mission key is an option."""
     data = read_config_file(path)
     if isinstance(data.get("obstacles"), str):  # a preset name, as in sweeps: resolved on the map
         from common.maps.scenario import load_scenario
@@ -217,22 +197,16 @@ def config_defaults(path: Path) -> tuple[dict, dict]:
             raise ConfigError(f"--config {path}: obstacles {data['obstacles']!r} is not a preset of the map "
                               f"(presets: {', '.join(presets)})")
         data["obstacles"] = int(presets[data["obstacles"]])
-    if isinstance(data.get("start"), list):
-        data["start"] = ",".join(str(v) for v in data["start"])
-    if isinstance(data.get("safety_layer"), bool):  # TOML true / false -> the option's on / off
-        data["safety_layer"] = "on" if data["safety_layer"] else "off"
-    defaults = {_OPTION_OF[k]: v for k, v in data.items() if k in _OPTION_OF}
-    extra = {k: v for k, v in data.items() if k not in _OPTION_OF}
-    return defaults, extra
-
-
-def config_extra(args: argparse.Namespace) -> dict:
-    """The ``--config`` file's fields that have no option (dt_s, replan_period_s, ...)."""
-    if getattr(args, "config", None) is None or getattr(args, "config_is_mission", True) is False:
-        return {}
-    if getattr(args, "config_extra", None) is None:
-        args.config_extra = config_defaults(args.config)[1]
-    return dict(args.config_extra)
+    keys = {k.key: k for k in config_keys()}
+    defaults = {}
+    for name, value in data.items():
+        key = keys[name]
+        if key.kind == "pose" and isinstance(value, list):
+            value = ",".join(str(v) for v in value)  # parsed as the option is
+        elif key.kind == "bool" and not key.flag and isinstance(value, bool):
+            value = "on" if value else "off"  # TOML true / false -> the option's on / off
+        defaults[key.dest] = value
+    return defaults, {}
 
 
 def add_viewer_options(p: argparse.ArgumentParser) -> None:

@@ -15,6 +15,7 @@ file describes one such figure::
     [base]                                  # MissionConfig fields shared by every run
     max_time_s = 600.0
     map = "small"
+    paper_follower.wall_saturation_m = 0.6  # a section's field (common.mission.config)
 
     [grid]                                  # MissionConfig fields -> lists; runs = cartesian product
     strategy = ["madp", "mada"]
@@ -36,14 +37,19 @@ monitored_ratio and collided) is what counts as "similar": ``>=`` holds when lhs
 ``>`` when lhs > rhs + tol, ``<=`` when lhs <= rhs + tol, ``<`` when lhs < rhs - tol and ``==``
 when |lhs - rhs| <= tol.
 
-Run ids are the first 16 hex digits of the SHA-256 of the fully resolved `MissionConfig` (JSON,
-sorted keys, ints in float fields made floats): the same mission has the same id whichever way it
-was written, and any change of the mission (a field, a default, the seed) changes its id.
+Keys are the mission configuration's flat keys (`common.mission.config_keys`): a mission field
+(``o_th``) or a section's field, written as a dotted key or a sub-table (``paper_follower.turn_gain =
+[1.0, 1.5]`` in [grid], ``[base.sim]``), in selectors too.
+
+Run ids are the first 16 hex digits of the SHA-256 of the fully resolved `MissionConfig` (its JSON
+`MissionConfig.to_dict`, every section included, sorted keys, ints in float fields made floats): the
+same mission has the same id whichever way it was written, and any change of the mission (a field,
+a default, a component's default, the seed) changes its id.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import difflib
 import hashlib
 import itertools
 import json
@@ -57,7 +63,8 @@ from types import MappingProxyType
 from typing import Any
 
 from common.errors import ConfigError, UserInputError
-from common.mission.config import MissionConfig
+from common.mission.config import MissionConfig, bound_keys, flatten
+from common.mission.config_keys import config_keys
 
 __all__ = [
     "METRICS",
@@ -105,7 +112,6 @@ OPS = (">=", "<=", ">", "<", "==")
 
 _TOP_KEYS = frozenset({"name", "description", "figure", "base", "grid", "seeds", "vary", "findings"})
 _CHECK_KEYS = frozenset({"metric", "stat", "lhs", "op", "rhs", "tolerance", "factor"})
-_FIELDS = MappingProxyType({f.name: f for f in dataclasses.fields(MissionConfig)})
 _SCALAR = (str, int, float, bool)
 
 Selector = Mapping[str, tuple]  # key -> accepted values
@@ -158,11 +164,12 @@ class Experiment:
         where = self.source
         if not isinstance(self.name, str) or not self.name:
             raise ConfigError(f"{where}: name must be a non-empty string")
+        known = frozenset(k.key for k in config_keys())
         for key in self.base:
-            _check_field(key, where, "base")
+            _check_field(key, where, "base", known)
         seen: set[str] = set()
         for key, values in self.grid:
-            _check_field(key, where, "grid")
+            _check_field(key, where, "grid", known)
             if key in self.base:
                 raise ConfigError(f"{where}: {key!r} is both in [base] and in [grid]; keep one")
             if key in seen:
@@ -248,8 +255,9 @@ def parse_experiment(data: Mapping[str, Any], *, source: str = "<experiment>") -
     for key in ("name", "description", "figure"):
         if key in data and not isinstance(data[key], str):
             raise ConfigError(f"{source}: {key} must be a string")
-    base = _table(data.get("base", {}), "base", source)
-    grid_table = _table(data.get("grid", {}), "grid", source)
+    # section fields as tables ([grid.paper_follower]) or dotted keys: flat keys "paper_follower.turn_gain"
+    base = flatten(_table(data.get("base", {}), "base", source))
+    grid_table = flatten(_table(data.get("grid", {}), "grid", source))
     grid = []
     for key, values in grid_table.items():
         if not isinstance(values, list):
@@ -343,7 +351,7 @@ def _selector(spec: Any, where: str) -> Selector:
     if not isinstance(spec, dict):
         raise ConfigError(f"{where}: a selector must be a table key = value, got {spec!r}")
     out = {}
-    for key, value in spec.items():
+    for key, value in flatten(spec).items():
         values = value if isinstance(value, list) else [value]
         if not values or not all(isinstance(v, _SCALAR) for v in values):
             raise ConfigError(f"{where}: selector {key!r} needs scalar values, got {value!r}")
@@ -419,7 +427,7 @@ def run_id_of(config: Mapping[str, Any]) -> str:
 
 def _resolve_preset(overrides: dict, lookup: PresetLookup, source: str) -> int:
     label = overrides["obstacles"]
-    map_name = overrides.get("map", _FIELDS["map"].default)
+    map_name = overrides.get("map", MissionConfig().map)
     try:
         table = lookup(map_name)
     except UserInputError as exc:
@@ -433,24 +441,25 @@ def _resolve_preset(overrides: dict, lookup: PresetLookup, source: str) -> int:
 
 
 def _resolve(overrides: dict, source: str, params: dict) -> dict:
-    for key, value in list(overrides.items()):
-        ftype = str(_FIELDS[key].type)
-        if ftype.startswith("float") and _is_int(value):
-            overrides[key] = float(value)
-    try:
+    try:  # (ints in float fields become floats there: 600 and 600.0 are one mission, one id)
         cfg = MissionConfig.from_dict(overrides)
     except ConfigError as exc:
         where = f" at {params}" if params else ""
         raise ConfigError(f"{source}{where}: {exc}") from None
-    return json.loads(json.dumps(dataclasses.asdict(cfg)))
+    return cfg.to_dict()
 
 
 # -- helpers --------------------------------------------------------------------------------------
-def _check_field(key: str, where: str, table: str) -> None:
+def _check_field(key: str, where: str, table: str, known: frozenset[str]) -> None:
     if key == "seed":
         raise ConfigError(f"{where}: give seeds with the top-level 'seeds', not in [{table}]")
-    if key not in _FIELDS:
-        raise ConfigError(f"{where}: [{table}] has unknown mission field {key!r}")
+    if key in (bound := bound_keys()):
+        raise ConfigError(f"{where}: [{table}] {key} is not a setting of its own: the mission sets it "
+                          f"from {bound[key]}")
+    if key not in known:
+        close = difflib.get_close_matches(key, sorted(known), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ConfigError(f"{where}: [{table}] has unknown mission field {key!r}{hint}")
 
 
 def _table(value: Any, name: str, source: str) -> dict:

@@ -6,11 +6,13 @@ the same step)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from common import messages as m
 from common.follower.base import make_follower
-from common.follower.people_safety import SafetyLayer, TrackedPeople
+from common.follower.people_safety import SafetyLayer, SafetyLayerConfig, TrackedPeople
 from common.mission.convert import pose_of
 from common.offline.plan import OfflinePlan
 from common.robot import RobotConfig
@@ -20,13 +22,23 @@ _STATE_VERSION = 1  # of `__getstate__`'s dict
 
 class FollowerStage:
     def __init__(
-        self, plan: OfflinePlan, *, robot: RobotConfig, follower: str, dt_s: float, safety_layer: bool = False
+        self, plan: OfflinePlan, *, robot: RobotConfig, follower: str, dt_s: float,
+        safety_layer: bool = False, follower_cfg: Any = None, safety_cfg: SafetyLayerConfig | None = None,
     ) -> None:
+        """``follower_cfg``: the follower's own config (None: its defaults); ``safety_cfg``: the layer's."""
         self._plan, self._robot, self._name = plan, robot, follower
-        self._follower = make_follower(follower, plan=plan, robot=robot)
+        self._follower_cfg, self._safety_cfg = follower_cfg, safety_cfg
+        self._follower = make_follower(follower, plan=plan, robot=robot, cfg=follower_cfg)
         self._dt_s = dt_s
         self._path_xy = np.zeros((0, 2))
-        self._safety = SafetyLayer(plan.grid, plan.d_so_m, robot) if safety_layer else None  # stateless
+        self._safety = (SafetyLayer(plan.grid, plan.d_so_m, robot, safety_cfg)  # stateless
+                        if safety_layer else None)
+
+    @classmethod
+    def for_mission(cls, plan: OfflinePlan, cfg: Any) -> FollowerStage:
+        """The stage of a mission config (`common.mission.config.MissionConfig`)."""
+        return cls(plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s, safety_layer=cfg.safety_layer,
+                   follower_cfg=cfg.follower_config, safety_cfg=cfg.people_safety)
 
     @property
     def safety(self) -> SafetyLayer | None:
@@ -37,13 +49,15 @@ class FollowerStage:
     def __getstate__(self) -> dict:
         return {"v": _STATE_VERSION, "plan": self._plan, "robot": self._robot, "follower": self._name,
                 "dt_s": self._dt_s, "safety_layer": self._safety is not None, "path_xy": self._path_xy,
+                "follower_cfg": self._follower_cfg, "safety_cfg": self._safety_cfg,
                 "follower_state": self._follower.state()}
 
     def __setstate__(self, state: dict) -> None:
         if state.get("v") != _STATE_VERSION:
             raise ValueError(f"follower stage state of version {state.get('v')!r}, expected {_STATE_VERSION}")
         self.__init__(state["plan"], robot=state["robot"], follower=state["follower"], dt_s=state["dt_s"],
-                      safety_layer=state["safety_layer"])
+                      safety_layer=state["safety_layer"], follower_cfg=state.get("follower_cfg"),
+                      safety_cfg=state.get("safety_cfg"))  # (absent: the defaults)
         self._path_xy = state["path_xy"]
         self._follower.restore(state["follower_state"])
 

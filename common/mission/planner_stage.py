@@ -50,7 +50,8 @@ class PlannerStage:
             plan,
             robot=cfg.robot,
             cfg=StrategyConfig(
-                visibility_range_m=visibility_range_m, safety_factor=cfg.safety_factor, o_th=cfg.o_th
+                visibility_range_m=visibility_range_m, safety_factor=cfg.safety_factor, o_th=cfg.o_th,
+                high_level=cfg.high_level,
             ),
         )
         self._path_xy = np.zeros((0, 2))

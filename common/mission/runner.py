@@ -73,9 +73,7 @@ def run_mission(
     side = SimulationSide(setup)
     perception = PerceptionStage(setup.plan, setup.target, setup.perception_config())
     planner = PlannerStage(setup.plan, setup.target, cfg, visibility_range_m=setup.visibility_range_m)
-    follower = FollowerStage(
-        setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s, safety_layer=cfg.safety_layer
-    )
+    follower = FollowerStage.for_mission(setup.plan, cfg)
     planning_ms: list[float] = []
 
     while side.end_reason is None:

@@ -19,7 +19,6 @@ from common.maps.scenario import Scenario, load_scenario
 from common.mission.config import MissionConfig
 from common.mission.perception_stage import PerceptionConfig
 from common.offline.plan import OfflineConfig, OfflinePlan, build_offline_plan, monitor_target
-from common.perception.dynamic_areas import DynamicAreaConfig
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,13 +37,9 @@ class MissionSetup:
         return int(self.target.sum())
 
     def perception_config(self) -> PerceptionConfig:
-        areas = DynamicAreaConfig(
-            o_th=self.cfg.o_th,
-            memory_mode=self.cfg.memory_mode,
-            margin_m=self.cfg.safety_factor * self.cfg.robot.radius_m,
-            projection_s=self.cfg.projection_s,
-        )
-        return PerceptionConfig(visibility_range_m=self.visibility_range_m, areas=areas)
+        cfg = self.cfg  # its areas carry O_th, the memory mode, the margin and the projection already
+        return PerceptionConfig(visibility_range_m=self.visibility_range_m, detection=cfg.detection,
+                                tracking=cfg.tracking, areas=cfg.areas)
 
 
 def resolve_config(cfg: MissionConfig) -> tuple[MissionConfig, Scenario]:

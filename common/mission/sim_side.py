@@ -72,6 +72,8 @@ class SimulationSide:
             seed=cfg.seed,
             crowd=cfg.crowd,
             attentiveness=cfg.attentiveness,
+            cfg=cfg.sim,
+            social=cfg.social_force,
         )
         self.metrics = TruthMetrics()
         self.end_reason: str | None = None

@@ -19,7 +19,8 @@ PARTITION_ORDERS = ("tour", "branch")  # HighLevelConfig.partition_order: common
 
 @dataclass(frozen=True)
 class HighLevelConfig:
-    visibility_range_m: float  # r_v, sensor visibility range, metres (required)
+    # r_v, the monitoring range, metres; a strategy sets it (and v_max_mps) from the mission
+    visibility_range_m: float = 30.0
     v_max_mps: float = 0.5  # robot maximum linear speed for eq. (3)-(5), m/s
     goal_tolerance_m: float = 0.3  # robot within this distance of the goal has arrived, metres
     min_group_m2: float = 0.04  # unseen groups smaller than this are wall-corner noise: discarded, m^2

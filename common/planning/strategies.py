@@ -11,9 +11,10 @@ descent on that F (Sec. 7.2.2), and the follower is chosen separately.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -48,6 +49,8 @@ class StrategyConfig:
     safety_factor: float = SAFETY_FACTOR  # safety distance in robot radii (Sec. 8.2.3)
     o_th: float = O_TH  # occupancy threshold O_th as a fraction (MADP partition density), dimensionless
     madp_min_share: float = 0.25  # MADP: a partition with this share of an area's cells is dynamic, fraction
+    # Sec. 7.1's parameters; its r_v and v_max are this config's visibility_range_m and the robot's
+    high_level: HighLevelConfig = field(default_factory=HighLevelConfig)
 
     def __post_init__(self) -> None:
         for name in ("o_th", "madp_min_share"):
@@ -79,9 +82,9 @@ class MadaStrategy:
         self._vm_cfg = VelocityMapConfig(safety_factor=cfg.safety_factor, robot_radius_m=robot.radius_m)
         self._speeds = StaticSpeeds(plan)  # eq. (6)'s static parts, computed once
         self._vm_memo: tuple | None = None  # (inputs key, the last velocity map)
-        self._high = HighLevelPlanner(
-            plan, HighLevelConfig(visibility_range_m=cfg.visibility_range_m, v_max_mps=robot.v_max_mps)
-        )
+        high = dataclasses.replace(cfg.high_level, visibility_range_m=cfg.visibility_range_m,
+                                   v_max_mps=robot.v_max_mps)
+        self._high = HighLevelPlanner(plan, high)
 
     def __getstate__(self) -> dict:
         """Pickled without the last velocity map (a pure cache, see `velocity_map`)."""

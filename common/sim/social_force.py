@@ -25,41 +25,13 @@ nor the paper's manoeuvres. All randomness is the simulator's generator: one see
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from common.errors import ConfigError
 from common.raycast import BlockedField
+from common.world_config import SocialForceConfig
 
-
-@dataclass(frozen=True)
-class SocialForceConfig:
-    tau_s: float = 0.5  # relaxation time towards the desired velocity, seconds
-    people_a_mps2: float = 2.0  # strength of the repulsion between people, m/s^2
-    people_b_m: float = 0.3  # range of the repulsion between people, metres
-    robot_a_mps2: float = 4.0  # strength of the repulsion from the robot (when seen), m/s^2
-    robot_b_m: float = 0.5  # range of the repulsion from the robot, metres
-    anisotropy: float = 0.35  # lambda: weight of an interaction straight behind (1 = isotropic)
-    max_force_mps2: float = 10.0  # each interaction is capped at this, m/s^2
-    max_speed_factor: float = 1.5  # speed cap as a multiple of the crowd's walking speed
-    view_range_m: float = 8.0  # a person sees the robot up to this distance, metres
-    fov_rad: float = math.radians(200.0)  # a person's field of view, centred on the heading, rad
-    memory_s: float = 2.0  # the robot is avoided this long after it was last seen, seconds
-    person_radius_m: float = 0.3  # the radius a person counts with in the forces, metres
-
-    def __post_init__(self) -> None:
-        for name in ("tau_s", "people_b_m", "robot_b_m", "max_force_mps2", "max_speed_factor",
-                     "view_range_m", "fov_rad", "person_radius_m"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"social_force.{name} must be a positive number, got {v!r}")
-        for name in ("people_a_mps2", "robot_a_mps2", "memory_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"social_force.{name} must be a number >= 0, got {v!r}")
-        if not (0.0 <= self.anisotropy <= 1.0):
-            raise ConfigError(f"social_force.anisotropy must be in [0, 1], got {self.anisotropy!r}")
+__all__ = ["SocialForceConfig", "repulsion", "sees_point", "social_acceleration"]
 
 
 def repulsion(

@@ -40,6 +40,7 @@ from common.sim.kinematics import integrate_arc, limit_command
 from common.sim.laser import LaserModel
 from common.sim.people import Crowd, person_speeds
 from common.sim.reactive_crowd import ReactiveCrowd
+from common.world_config import SocialForceConfig
 
 CROWDS = ("paper", "reactive")
 
@@ -60,6 +61,7 @@ class Simulator:
         cfg: SimConfig = SimConfig(),  # noqa: B008 - frozen, immutable default
         crowd: str = "paper",
         attentiveness: float = 1.0,
+        social: SocialForceConfig | None = None,  # the reactive crowd's forces; None = the defaults
     ) -> None:
         v_p, w_p = person_speeds(robot, speed)
         if not all(math.isfinite(v) for v in (start.x_m, start.y_m, start.yaw_rad)):
@@ -84,7 +86,7 @@ class Simulator:
                       cfg=cfg, rng=self._rng)
         if crowd == "reactive":  # social forces; the attentive avoid the robot once they see it
             self._crowd: Crowd = ReactiveCrowd(self._field, **people, attentiveness=attentiveness,
-                                               robot_radius_m=robot.radius_m)
+                                               robot_radius_m=robot.radius_m, social=social)
         else:
             self._crowd = Crowd(self._field, **people)
         self._crowd_next: Crowd | None = None  # the people's next step, drawn ahead (prepare_step)

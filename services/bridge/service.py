@@ -36,7 +36,7 @@ from common import messages as m
 from common.errors import ConfigError, UserInputError
 from common.geometry import Pose2D
 from common.grid import GridMap
-from common.mission.config import MissionConfig
+from common.mission.config import MissionConfig, flatten
 from common.mission.convert import pose_msg, scan_msg
 from common.mission.setup import setup_from_grid
 from common.robot import RobotConfig
@@ -273,9 +273,7 @@ def _mission_config(
     ns = argparse.Namespace(**vars(args))
     ns.map, ns.start = map_label, None
     base = mission_config_from_args(ns)
-    data = dataclasses.asdict(base)
-    data.update(mission_table)
-    cfg = MissionConfig.from_dict(data)
+    cfg = MissionConfig.from_dict({**base.to_flat(), **flatten(mission_table)})
     return dataclasses.replace(
         cfg,
         start=(start.x_m, start.y_m, start.yaw_rad),

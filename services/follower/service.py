@@ -89,9 +89,7 @@ def run(args: argparse.Namespace, node: Node, stop: threading.Event) -> int:
     keys = node.keys
     net = fetch_setup(node, args.startup_timeout)
     setup, cfg = net.setup, net.setup.cfg
-    stage = FollowerStage(
-        setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s, safety_layer=cfg.safety_layer
-    )
+    stage = FollowerStage.for_mission(setup.plan, cfg)
     people = ("people",) if cfg.safety_layer else ()  # the tracks (obstacles), for the safety layer
     pub_cmd = node.publisher(keys.cmd_vel, msg_type=m.CmdVel)
     pub_preview = None if args.realtime else node.publisher(keys.cmd_preview, msg_type=m.CmdVel)

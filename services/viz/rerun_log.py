@@ -28,7 +28,6 @@ The mission's parameters are recording properties (``mission``); the recording i
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 
@@ -138,17 +137,13 @@ def recording_name(mission) -> str:
 def describe_mission(rec: rr.RecordingStream, mission, *, mission_id: str, service: str) -> None:
     """The mission's parameters as recording properties (``mission``), and the recording's name."""
     values: dict[str, object] = {"mission_id": mission_id}
-    for f in dataclasses.fields(mission):
-        v = getattr(mission, f.name)
-        if f.name == "robot":
-            for rf in dataclasses.fields(v):
-                values[f"robot.{rf.name}"] = getattr(v, rf.name)
-        elif v is None:
-            values[f.name] = "default"  # the scenario's value
-        elif isinstance(v, tuple):
-            values[f.name] = ",".join(f"{x:g}" for x in v)
+    for key, v in mission.to_flat().items():  # the mission's fields, then "section.field"
+        if v is None:
+            values[key] = "default" if "." not in key else "none"  # a mission's None: the scenario's value
+        elif isinstance(v, list):
+            values[key] = ",".join(f"{x:g}" for x in v)
         else:
-            values[f.name] = v
+            values[key] = v
     rec.send_recording_name(recording_name(mission))
     rec.send_property("mission", rr.AnyValues(**values))
     rec.send_property("process", rr.AnyValues(service=service))
