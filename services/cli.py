@@ -111,7 +111,13 @@ def _cpu_latency(text: str) -> int | str:
     return "off" if value is None else value
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The `mada` parser; with ``command`` only that command's parser gets the mission options (they
+    import every component's config, ~0.6 s that `mada --version`, `offline` or `sweep` need not pay)."""
+    def mission_options(p: argparse.ArgumentParser, name: str) -> None:
+        if command is None or command == name:
+            add_mission_options(p)
+
     parser = _Parser(
         prog="mada", description=__doc__.split("\n\nUser errors")[0],
         epilog="`mada COMMAND --help` lists a command's options, their choices and defaults.",
@@ -120,14 +126,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
 
     p = sub.add_parser("mission", help="run one mission in one process")
-    add_mission_options(p)
+    mission_options(p, "mission")
     p.add_argument("--out", type=Path, default=Path("out/mission"), help="output folder")
     p.add_argument("--no-rrd", action="store_true", help="do not write mission.rrd")
     add_viewer_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress line; print only the summary path")
 
     p = sub.add_parser("up", help="run the mission as separate processes over Zenoh on loopback")
-    add_mission_options(p)
+    mission_options(p, "up")
     p.add_argument(
         "--out", type=Path, default=Path("out/up"), help="folder of summary.json and trajectory.csv"
     )
@@ -178,7 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse; with ``--config FILE.toml`` the file's values become the defaults and argv is parsed
     again, so that an option on the command line wins over the file."""
-    parser = build_parser()
+    words = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(next((w for w in words if not w.startswith("-")), ""))
     args = parser.parse_args(argv)
     if getattr(args, "config", None) is not None:
         defaults, _ = config_defaults(args.config)
@@ -191,7 +198,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv:
-        build_parser().print_help()
+        build_parser("").print_help()
         return EXIT_USAGE
     try:
         args = parse_args(argv)
@@ -199,7 +206,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"mada: error: {exc}\n")
         return EXIT_USAGE
     if args.command is None:
-        build_parser().print_help()
+        build_parser("").print_help()
         return EXIT_USAGE
     try:
         if args.command == "mission":

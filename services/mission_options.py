@@ -4,7 +4,9 @@
 Every option is a key of the mission configuration (`common.mission.config_keys`): a field of
 `MissionConfig` or of one of its sections, with the field's default and its comment as help. So a
 field added to a component's config is an option with no line here; a default is written once, in
-the field (the paper's values in `common.defaults`).
+the field (the paper's values in `common.defaults`). The mission configuration is imported when
+the options are built, not with this module: it imports every component (~0.6 s), which `mada
+--version` or `mada offline` need not pay.
 """
 
 from __future__ import annotations
@@ -14,15 +16,14 @@ import difflib
 import tomllib
 from pathlib import Path
 from types import MappingProxyType
+from typing import TYPE_CHECKING
 
 from common.errors import ConfigError, UserInputError
-from common.follower import FOLLOWERS
-from common.mission.config import SECTIONS, MissionConfig, bound_keys, flatten
-from common.mission.config_keys import ConfigKey, config_keys, parse_on_off
-from common.planning.strategies import STRATEGIES
 
-STRATEGY_NAMES = tuple(STRATEGIES)  # the registries' names (the --strategy and --follower choices)
-FOLLOWER_NAMES = tuple(FOLLOWERS)
+if TYPE_CHECKING:
+    from common.mission.config import MissionConfig
+    from common.mission.config_keys import ConfigKey
+
 # a running viewer's default address (`rerun` with no arguments listens there)
 VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 
@@ -96,6 +97,9 @@ def _add_config_option(p: argparse.ArgumentParser) -> None:
 
 
 def _add_mission_fields(p: argparse.ArgumentParser) -> None:
+    from common.mission.config import SECTIONS
+    from common.mission.config_keys import config_keys
+
     groups: dict[str, argparse._ArgumentGroup] = {}
     classes = dict(SECTIONS)
     for key in config_keys():
@@ -109,14 +113,40 @@ def _add_mission_fields(p: argparse.ArgumentParser) -> None:
             target = groups[key.section]
         help_text = key.help.replace("%", "%%")
         if key.flag:
-            target.add_argument(key.option, dest=key.dest, action="store_true", help=help_text)
+            target.add_argument(key.option, dest=key.dest, action=_GivenTrue, help=help_text)
         elif key.kind == "bool":
-            target.add_argument(key.option, dest=key.dest, choices=("on", "off"),
+            target.add_argument(key.option, dest=key.dest, action=_Given, choices=("on", "off"),
                                 default="on" if key.default else "off", help=help_text)
         else:
             metavar = None if key.choices else key.metavar or _METAVARS[key.kind]
-            target.add_argument(key.option, dest=key.dest, type=_option_type(key), default=key.default,
-                                choices=key.choices, metavar=metavar, help=help_text)
+            target.add_argument(key.option, dest=key.dest, action=_Given, type=_option_type(key),
+                                default=key.default, choices=key.choices, metavar=metavar, help=help_text)
+
+
+GIVEN = "mission_options_given"  # the parsed options' set of the mission options' dests on the command line
+
+
+def _note_given(namespace: argparse.Namespace, dest: str) -> None:
+    given = getattr(namespace, GIVEN, None)
+    if given is None:
+        given = set()
+        setattr(namespace, GIVEN, given)
+    given.add(dest)
+
+
+class _Given(argparse._StoreAction):
+    """Stores the value and notes that the option was on the command line (a --config file's value
+    then does not replace it)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        super().__call__(parser, namespace, values, option_string)
+        _note_given(namespace, self.dest)
+
+
+class _GivenTrue(argparse._StoreTrueAction):
+    def __call__(self, parser, namespace, values, option_string=None):
+        super().__call__(parser, namespace, values, option_string)
+        _note_given(namespace, self.dest)
 
 
 _METAVARS = MappingProxyType({"int": "N", "float": "X", "floats": "A,B", "str": "NAME", "pose": "X,Y[,YAW]"})
@@ -136,10 +166,23 @@ def _option_type(key: ConfigKey):
 
 
 def mission_config_from_args(args: argparse.Namespace) -> MissionConfig:
-    """The MissionConfig of the mission options (a ``--config`` file's values are their defaults)."""
+    """The MissionConfig of the mission options; a ``--config`` file's values count for the options
+    not on the command line (also where the parser did not take the file's values as its defaults,
+    as the simulator's does not)."""
+    from common.mission.config import MissionConfig
+    from common.mission.config_keys import config_keys, parse_on_off
+
+    from_file: dict = {}
+    if getattr(args, "config", None) is not None and getattr(args, "config_is_mission", True) is not False:
+        from_file = config_defaults(args.config)[0]
+    given = getattr(args, GIVEN, None) or set()
     values = {}
     for key in config_keys():
         value = getattr(args, key.dest, key.default)
+        if key.dest in from_file and key.dest not in given:
+            value = from_file[key.dest]
+            if key.kind == "pose" and isinstance(value, str):
+                value = key.parse(value)
         if key.kind == "bool" and not key.flag:
             value = parse_on_off(value, key.option)  # the option says on / off
         values[key.key] = value
@@ -149,6 +192,8 @@ def mission_config_from_args(args: argparse.Namespace) -> MissionConfig:
 def mission_argv(args: argparse.Namespace) -> list[str]:
     """The mission options of ``args`` that differ from their defaults, as a command line (what
     `mada up` passes on to the simulator)."""
+    from common.mission.config_keys import config_keys
+
     out: list[str] = []
     for key in config_keys():
         value = getattr(args, key.dest, key.default)
@@ -163,6 +208,9 @@ def mission_argv(args: argparse.Namespace) -> list[str]:
 def read_config_file(path: Path) -> dict:
     """The mission keys of a ``--config`` file, flat: top-level keys and section tables
     (``[paper_follower]`` or ``paper_follower.turn_gain = ...``), or an experiment's ``[base]``."""
+    from common.mission.config import bound_keys, flatten
+    from common.mission.config_keys import config_keys
+
     try:
         data = tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -188,6 +236,8 @@ def read_config_file(path: Path) -> dict:
 
 def config_defaults(path: Path) -> tuple[dict, dict]:
     """(option defaults by dest, {}) of a ``--config`` file: every mission key is an option."""
+    from common.mission.config_keys import config_keys
+
     data = read_config_file(path)
     if isinstance(data.get("obstacles"), str):  # a preset name, as in sweeps: resolved on the map
         from common.maps.scenario import load_scenario

@@ -288,13 +288,10 @@ def test_bare_mada_prints_usage(run_mada):
 
 
 def test_mission_help_names_every_strategy_and_follower_with_defaults(run_mada):
+    from common.defaults import MEMORY_MODES
     from common.follower import FOLLOWERS
     from common.planning.strategies import STRATEGIES
-    from services import mission_options
 
-    assert set(mission_options.STRATEGY_NAMES) == set(STRATEGIES)
-    assert set(mission_options.FOLLOWER_NAMES) == set(FOLLOWERS)
-    from common.defaults import MEMORY_MODES
     text = " ".join(run_mada(["mission", "--help"], timeout_s=60).stdout.split())
     for name in (*STRATEGIES, *FOLLOWERS, *MEMORY_MODES, "--config", "--connect", "--spawn"):
         assert name in text, name

@@ -41,8 +41,9 @@ class ConfigKey:
 
     @property
     def dest(self) -> str:
-        """The attribute of the parsed options."""
-        return self.key
+        """The attribute of the parsed options: the option's name with underscores (``max_time`` for
+        ``--max-time``, ``paper_follower.turn_gain``)."""
+        return self.option[2:].replace("-", "_")
 
     def parse(self, text: str) -> Any:
         """The value of the option's text (ConfigError for one that is not of the key's kind)."""
