@@ -2,7 +2,8 @@
 
 O_th = 10 % (Sec. 7.2.2, 8.2.2), the safety distance 1.5 R (Sec. 8.2.3) and the memory mode (ii)
 "forget empty areas" (Sec. 8.2.4). The components' frozen configs take their defaults from here,
-and the CLI takes its option defaults from `common.mission.config.MissionConfig`.
+and the mission configuration (`common.mission.config`) composes those configs; its options and
+sweep keys take their defaults from the fields.
 """
 
 O_TH = 0.10  # occupancy threshold O_th: an area is dense when its density exceeds it, fraction

@@ -206,3 +206,20 @@ def test_a_bound_key_in_a_config_file_or_a_sweep_is_one_line(tmp_path, run_mada)
         parse_experiment(_experiment(grid={"sim.dt_s": [0.1, 0.2]}))
     with pytest.raises(ConfigError, match=r"did you mean 'tracking\.gate_m'"):
         parse_experiment(_experiment(base={"tracking.gate": 0.5}))
+
+
+def test_a_config_file_counts_in_a_service_parser_and_options_given_win(tmp_path):
+    """The simulator's parser does not take the file's values as its defaults (`mada` does): the file
+    still counts, for every option not on the command line, even one given with its default value."""
+    import argparse
+
+    from services.mission_options import add_mission_options, mission_config_from_args
+
+    file = tmp_path / "mission.toml"
+    file.write_text('seed = 5\nmax_time_s = 2\nsafety_layer = false\nstart = [3.0, 2.2, 0.0]\n'
+                    '[tracking]\ngate_m = 0.6\n')
+    sim = argparse.ArgumentParser()
+    add_mission_options(sim)
+    cfg = mission_config_from_args(sim.parse_args(["--config", str(file), "--seed", "0"]))
+    assert (cfg.seed, cfg.max_time_s, cfg.safety_layer, cfg.start) == (0, 2.0, False, (3.0, 2.2, 0.0))
+    assert cfg.tracking.gate_m == 0.6

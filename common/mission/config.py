@@ -7,7 +7,7 @@ component's own frozen config (nested frozen dataclasses), built from CLI option
 - Every other parameter belongs to one component and is a field of that component's config: the
   robot (`robot`), the followers (`paper_follower`, `dwa_follower`), the people-aware safety layer
   (`people_safety`), perception (`detection`, `tracking`, `areas`), the high-level planner
-  (`high_level`) and the simulated world (`sim`, `social_force`).
+  (`high_level`), the strategy (`planning`) and the simulated world (`sim`, `social_force`).
 - A component field the mission sets from one of its own (``BINDINGS``: ``areas.o_th`` is ``o_th``,
   ``areas.margin_m`` is ``safety_factor`` x ``robot.radius_m``, ...) is filled in here, once; it is
   no option, no sweep key and not in the JSON (a value given for it is refused).
@@ -39,7 +39,7 @@ from common.perception.detection import DetectionConfig
 from common.perception.dynamic_areas import DynamicAreaConfig
 from common.perception.tracking import TrackerConfig
 from common.planning.goals import HighLevelConfig
-from common.planning.strategies import STRATEGIES
+from common.planning.strategies import STRATEGIES, StrategyConfig
 from common.robot import RobotConfig
 from common.world_config import SimConfig, SocialForceConfig
 
@@ -113,6 +113,7 @@ class MissionConfig:
     tracking: TrackerConfig = field(default_factory=TrackerConfig)  # trajectories chi_do
     areas: DynamicAreaConfig = field(default_factory=DynamicAreaConfig)  # dynamic areas, Alg. 3 lines 4-7
     high_level: HighLevelConfig = field(default_factory=HighLevelConfig)  # Sec. 7.1
+    planning: StrategyConfig = field(default_factory=StrategyConfig)  # the strategy's (with high_level)
     sim: SimConfig = field(default_factory=SimConfig)  # the simulated world (truth side), Sec. 8.1.2
     social_force: SocialForceConfig = field(default_factory=SocialForceConfig)  # with crowd reactive
 
@@ -121,13 +122,11 @@ class MissionConfig:
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
         self._check()
-        bound: dict[str, dict[str, Any]] = {}
-        for section, name, _, value_of in BINDINGS:
-            value = value_of(self)
-            if value is not None:  # (visibility_range_m: the scenario's, once resolved)
-                bound.setdefault(section, {})[name] = value
-        for section, values in bound.items():
-            object.__setattr__(self, section, dataclasses.replace(getattr(self, section), **values))
+        for section, _ in SECTIONS:  # in field order: `planning` takes the bound `high_level`
+            values = {name: value_of(self) for s, name, _, value_of in BINDINGS if s == section}
+            values = {k: v for k, v in values.items() if v is not None}  # r_v: once resolved
+            if values:
+                object.__setattr__(self, section, dataclasses.replace(getattr(self, section), **values))
 
     def _check(self) -> None:
         if not isinstance(self.map, str) or not self.map:
@@ -257,6 +256,10 @@ BINDINGS = (
     ("areas", "margin_m", "safety_factor x robot.radius_m", lambda c: c.safety_factor * c.robot.radius_m),
     ("high_level", "visibility_range_m", "visibility_range_m", lambda c: c.visibility_range_m),  # resolved
     ("high_level", "v_max_mps", "robot.v_max_mps", lambda c: c.robot.v_max_mps),
+    ("planning", "visibility_range_m", "visibility_range_m", lambda c: c.visibility_range_m),  # resolved
+    ("planning", "safety_factor", "safety_factor", lambda c: c.safety_factor),
+    ("planning", "o_th", "o_th", lambda c: c.o_th),
+    ("planning", "high_level", "high_level", lambda c: c.high_level),
     ("sim", "dt_s", "dt_s", lambda c: c.dt_s),
 )
 

@@ -11,6 +11,7 @@ a steady period (`replan_period_s`).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -25,7 +26,7 @@ from common.offline.plan import OfflinePlan
 from common.perception.visibility import ObservedMap
 from common.planning.fmm import FrontCache, plan_path
 from common.planning.goals import GoalDecision
-from common.planning.strategies import StrategyConfig, WorldView, make_strategy
+from common.planning.strategies import WorldView, make_strategy
 
 _APPROACH_M = 0.5  # the path to the goal this much shorter than before counts as progress, metres
 
@@ -49,10 +50,7 @@ class PlannerStage:
             cfg.strategy,
             plan,
             robot=cfg.robot,
-            cfg=StrategyConfig(
-                visibility_range_m=visibility_range_m, safety_factor=cfg.safety_factor, o_th=cfg.o_th,
-                high_level=cfg.high_level,
-            ),
+            cfg=dataclasses.replace(cfg.planning, visibility_range_m=visibility_range_m),
         )
         self._path_xy = np.zeros((0, 2))
         self._goal: GoalDecision | None = None

@@ -45,7 +45,7 @@ class WorldView:
 
 @dataclass(frozen=True)
 class StrategyConfig:
-    visibility_range_m: float  # r_v, metres
+    visibility_range_m: float = 30.0  # r_v, metres (a mission sets its own)
     safety_factor: float = SAFETY_FACTOR  # safety distance in robot radii (Sec. 8.2.3)
     o_th: float = O_TH  # occupancy threshold O_th as a fraction (MADP partition density), dimensionless
     madp_min_share: float = 0.25  # MADP: a partition with this share of an area's cells is dynamic, fraction
