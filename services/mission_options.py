@@ -100,9 +100,11 @@ def _add_mission_fields(p: argparse.ArgumentParser) -> None:
     from common.mission.config import SECTIONS
     from common.mission.config_keys import config_keys
 
+    if p.usage is None:  # the options are many: listed by --help, not in every usage line
+        p.usage = "%(prog)s [OPTION ...]"
     groups: dict[str, argparse._ArgumentGroup] = {}
     classes = dict(SECTIONS)
-    for key in config_keys():
+    for key in config_keys(with_help=True):
         target: argparse.ArgumentParser | argparse._ArgumentGroup = p
         if key.section is not None:
             if key.section not in groups:

@@ -223,3 +223,22 @@ def test_a_config_file_counts_in_a_service_parser_and_options_given_win(tmp_path
     cfg = mission_config_from_args(sim.parse_args(["--config", str(file), "--seed", "0"]))
     assert (cfg.seed, cfg.max_time_s, cfg.safety_layer, cfg.start) == (0, 2.0, False, (3.0, 2.2, 0.0))
     assert cfg.tracking.gate_m == 0.6
+
+
+def test_section_options_reach_every_service_of_mada_up(tmp_path):
+    """`mada up` with component options gives the same mission as `mada mission` with them (the
+    sections travel in the mission JSON), and another one than without them."""
+    import numpy as np
+
+    args = ["--map", "small", "--seed", "3", "--max-time", "8", "--no-rrd", "--quiet"]
+    sections = ["--sim.laser-beams", "360", "--paper-follower.min-lookahead-m", "0.6",
+                "--tracking.gate-m", "0.7", "--high-level.relook-s", "5"]
+    trajectories = {}
+    for name, argv in {"up": ["up", *args, *sections], "mission": ["mission", *args, *sections],
+                       "default": ["mission", *args]}.items():
+        proc = subprocess.run([sys.executable, "-m", "services.cli", *argv, "--out", str(tmp_path / name)],
+                              capture_output=True, text=True, timeout=300, cwd=REPO_ROOT)
+        assert proc.returncode == 0, proc.stderr
+        trajectories[name] = np.loadtxt(tmp_path / name / "trajectory.csv", delimiter=",", skiprows=1)
+    assert np.array_equal(trajectories["up"], trajectories["mission"])
+    assert not np.array_equal(trajectories["mission"], trajectories["default"])

@@ -33,7 +33,7 @@ class ConfigKey:
     kind: str  # "bool", "int", "float", "str", "floats" (a tuple of numbers) or "pose" (X,Y[,YAW])
     optional: bool  # None is a value ("none" on the command line)
     default: Any  # the field's default (a section's: the component's own)
-    help: str  # one line: the field's comment
+    help: str  # one line: the field's comment ("" unless asked for, `config_keys`)
     option: str  # the command-line option: "--o-th", "--paper-follower.turn-gain"
     choices: tuple | None = None  # the accepted values, when the field says so
     metavar: str | None = None  # e.g. "S" for seconds
@@ -102,12 +102,13 @@ def parse_on_off(text: Any, where: str) -> bool:
     raise ConfigError(f"{where}: expected on or off, got {text!r}")
 
 
-def config_keys() -> tuple[ConfigKey, ...]:
-    """Every key, the mission's fields first, then each section's in field order."""
+def config_keys(*, with_help: bool = False) -> tuple[ConfigKey, ...]:
+    """Every key, the mission's fields first, then each section's in field order; ``with_help``: with
+    the fields' comments as help (reading the sources: ~0.1 s, for the options' --help)."""
     sections = dict(SECTIONS)
     bound = bound_keys()
     hints = typing.get_type_hints(MissionConfig)
-    comments = field_comments(MissionConfig)
+    comments = field_comments(MissionConfig) if with_help else {}
     out = []
     for f in dataclasses.fields(MissionConfig):
         if f.name in sections:
@@ -118,7 +119,7 @@ def config_keys() -> tuple[ConfigKey, ...]:
                         flag=bool(meta.get("flag")), kind=meta.get("parse")))
     for section, cls in SECTIONS:
         hints = typing.get_type_hints(cls)
-        comments = field_comments(cls)
+        comments = field_comments(cls) if with_help else {}
         defaults = cls()
         for f in dataclasses.fields(cls):
             key = f"{section}.{f.name}"
