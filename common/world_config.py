@@ -19,6 +19,9 @@ from dataclasses import dataclass
 
 from common.errors import ConfigError
 
+CROWDS = ("paper", "reactive")  # the people's behaviour: the paper's manoeuvres (Sec. 8.1.2) or social forces
+OBSTACLE_SPEEDS = ("slow", "fast")  # the people's speed: v_r/3, w_r/2 or v_r, w_r (Sec. 8.1.2)
+
 
 def _is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)

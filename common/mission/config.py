@@ -41,10 +41,10 @@ from common.perception.tracking import TrackerConfig
 from common.planning.goals import HighLevelConfig
 from common.planning.strategies import STRATEGIES, StrategyConfig
 from common.robot import RobotConfig
-from common.world_config import SimConfig, SocialForceConfig
+from common.world_config import CROWDS, OBSTACLE_SPEEDS, SimConfig, SocialForceConfig
 
-OBSTACLE_SPEEDS = ("slow", "fast")
-CROWDS = ("paper", "reactive")  # the people's behaviour: the paper's (Sec. 8.1.2) or social forces
+__all__ = ["BINDINGS", "CROWDS", "MEMORY_MODES", "OBSTACLE_SPEEDS", "SECTIONS", "MissionConfig", "bound_keys",
+           "flatten"]
 
 
 def _cli(default: Any, **meta: Any) -> Any:

@@ -48,8 +48,9 @@ from common.robot import RobotConfig
 from common.sim.collision import BlockedField, discs_hit_blocked
 from common.sim.config import SimConfig
 from common.sim.kinematics import integrate_arc
+from common.world_config import OBSTACLE_SPEEDS
 
-SPEEDS = ("slow", "fast")
+SPEEDS = OBSTACLE_SPEEDS
 _PLACE_BATCH = 64  # candidate positions drawn at a time when placing a person
 _PLACE_BATCHES = 40  # batches before relaxing "not overlapping other people"
 

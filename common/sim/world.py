@@ -40,9 +40,7 @@ from common.sim.kinematics import integrate_arc, limit_command
 from common.sim.laser import LaserModel
 from common.sim.people import Crowd, person_speeds
 from common.sim.reactive_crowd import ReactiveCrowd
-from common.world_config import SocialForceConfig
-
-CROWDS = ("paper", "reactive")
+from common.world_config import CROWDS, SocialForceConfig
 
 
 class Simulator:
