@@ -27,6 +27,7 @@ import math
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 from common.defaults import MEMORY_MODE, MEMORY_MODES, O_TH, SAFETY_FACTOR
@@ -211,9 +212,13 @@ class MissionConfig:
     def from_dict(cls, data: Mapping) -> MissionConfig:
         """From mission keys and sections, as tables (``{"dwa_follower": {"n_v": 9}}``, JSON, TOML) or
         flat (``{"dwa_follower.n_v": 9}``); ints in float fields become floats, lists tuples."""
+        sections = dict(SECTIONS)
+        for key, value in data.items():
+            if key in sections and not isinstance(value, Mapping):
+                raise ConfigError(f"{key} must be a table of {sections[key].__name__} fields, got {value!r}")
         flat = flatten(data)
         bound = bound_keys()
-        types = field_types()
+        types = FIELD_TYPES
         for key in flat:
             if key in bound:
                 raise ConfigError(f"{key} is not a setting of its own: the mission sets it from {bound[key]}")
@@ -229,7 +234,6 @@ class MissionConfig:
             if section:
                 _check_type(key, value, types[key])
             (tables.setdefault(section, {}) if section else top)[name] = value
-        sections = dict(SECTIONS)
         try:
             for section, values in tables.items():
                 try:
@@ -269,18 +273,22 @@ def bound_keys() -> dict[str, str]:
     return {f"{section}.{name}": source for section, name, source, _ in BINDINGS}
 
 
-def field_types() -> dict[str, Any]:
+def _field_types() -> dict[str, Any]:
     """Flat key -> the field's type (resolved annotation), bound fields included."""
     out: dict[str, Any] = {}
     sections = dict(SECTIONS)
+    hints = typing.get_type_hints(MissionConfig)
     for f in dataclasses.fields(MissionConfig):
         if f.name not in sections:
-            out[f.name] = typing.get_type_hints(MissionConfig)[f.name]
+            out[f.name] = hints[f.name]
     for section, cls in SECTIONS:
         hints = typing.get_type_hints(cls)
         for f in dataclasses.fields(cls):
             out[f"{section}.{f.name}"] = hints[f.name]
     return out
+
+
+FIELD_TYPES = MappingProxyType(_field_types())  # flat key -> the field's type (read-only)
 
 
 def flatten(data: Mapping) -> dict:
