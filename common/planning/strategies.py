@@ -11,9 +11,10 @@ descent on that F (Sec. 7.2.2), and the follower is chosen separately.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -45,10 +46,12 @@ class WorldView:
 
 @dataclass(frozen=True)
 class StrategyConfig:
-    visibility_range_m: float  # r_v, metres
+    visibility_range_m: float = 30.0  # r_v, metres (a mission sets its own)
     safety_factor: float = SAFETY_FACTOR  # safety distance in robot radii (Sec. 8.2.3)
     o_th: float = O_TH  # occupancy threshold O_th as a fraction (MADP partition density), dimensionless
     madp_min_share: float = 0.25  # MADP: a partition with this share of an area's cells is dynamic, fraction
+    # Sec. 7.1's parameters; its r_v and v_max are this config's visibility_range_m and the robot's
+    high_level: HighLevelConfig = field(default_factory=HighLevelConfig)
 
     def __post_init__(self) -> None:
         for name in ("o_th", "madp_min_share"):
@@ -88,9 +91,9 @@ class MadaStrategy:
         self._vm_cfg = VelocityMapConfig(safety_factor=cfg.safety_factor, robot_radius_m=robot.radius_m)
         self._speeds = StaticSpeeds(plan)  # eq. (6)'s static parts, computed once
         self._vm_memo: tuple | None = None  # (inputs key, the last velocity map)
-        self._high = HighLevelPlanner(
-            plan, HighLevelConfig(visibility_range_m=cfg.visibility_range_m, v_max_mps=robot.v_max_mps)
-        )
+        high = dataclasses.replace(cfg.high_level, visibility_range_m=cfg.visibility_range_m,
+                                   v_max_mps=robot.v_max_mps)
+        self._high = HighLevelPlanner(plan, high)
 
     # -- snapshots (services/checkpoint.py): subclasses add their own keys ---------------------
     def state(self) -> dict:

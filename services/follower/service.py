@@ -113,10 +113,7 @@ class FollowerState:
 
 
 def _stage(setup: MissionSetup) -> FollowerStage:
-    cfg = setup.cfg
-    return FollowerStage(
-        setup.plan, robot=cfg.robot, follower=cfg.follower, dt_s=cfg.dt_s, safety_layer=cfg.safety_layer
-    )
+    return FollowerStage.for_mission(setup.plan, setup.cfg)
 
 
 class FollowerService(StepService):
