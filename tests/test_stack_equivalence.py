@@ -72,8 +72,10 @@ def test_each_service_recording_loads_into_one_recording(runs):
 
 
 # the robot starts in a people region: within 30 s a person walks at it and the safety layer steers
+# half the people react to the robot (with all of them attentive, since the cosine follower, the
+# people of this 30 s stretch keep out of its way and the layer has nothing to do)
 LAYER_ARGS = ["--map", "small", "--seed", "0", "--max-time", "30", "--start", "23.5,5.4,0",
-              "--crowd", "reactive", "--safety-layer", "on"]
+              "--crowd", "reactive", "--attentiveness", "0.5", "--safety-layer", "on"]
 
 
 def test_distributed_and_in_process_runs_agree_with_the_safety_layer_and_the_reactive_crowd(tmp_path):
@@ -87,7 +89,7 @@ def test_distributed_and_in_process_runs_agree_with_the_safety_layer_and_the_rea
     a = json.loads((tmp_path / "up" / "summary.json").read_text())
     b = json.loads((tmp_path / "mission" / "summary.json").read_text())
     assert comparable(a) == comparable(b)
-    assert a["safety_layer"] is True and a["crowd"] == "reactive"
+    assert a["safety_layer"] is True and a["crowd"] == "reactive" and a["attentiveness"] == 0.5
     ta, tb, t_off = (np.loadtxt(tmp_path / d / "trajectory.csv", delimiter=",", skiprows=1)
                      for d in ("up", "mission", "off"))
     assert np.array_equal(ta, tb)

@@ -3,6 +3,9 @@
 - ``office``: 0.05 m cells, origin (-7.3, 4.1): rooms off a corridor, desks against walls with
   0.15-0.3 m gaps behind them, cabinets, a door narrower than the robot (a room seen only through it).
 - ``warehouse``: 0.03 m cells, origin (2.0, -1.5): rows of shelves with 1.2 m aisles, pillars.
+- ``ward``: 0.04 m cells, origin (12.5, -30.2): a hospital ward (session 11): a 2 m corridor with
+  a bend, eight rooms of 3.5 x 4 m off it through 0.9 m doors, beds and cupboards against the
+  walls, a nurses' station island in the corridor's wide end.
 
     .venv/bin/python tools/make_check_maps.py OUT_DIR
 """
@@ -72,12 +75,38 @@ def warehouse(res: float = 0.03) -> np.ndarray:
     return occ
 
 
+def ward(res: float = 0.04) -> np.ndarray:
+    w_m, h_m = 30.0, 14.0
+    occ = np.zeros((int(h_m / res), int(w_m / res)), dtype=bool)
+    t = 0.2
+    for x0, y0, x1, y1 in [(0, 0, w_m, t), (0, h_m - t, w_m, h_m), (0, 0, t, h_m), (w_m - t, 0, w_m, h_m)]:
+        _box(occ, res, x0, y0, x1, y1)
+    _box(occ, res, 0, 4.0, 22.0, 4.0 + t)  # corridor y in (4.2, 6.2) up to x = 22, then a wide end
+    _box(occ, res, 0, 6.2, 22.0, 6.2 + t)
+    _box(occ, res, 22.0, 0, 22.0 + t, 4.2)
+    for i in range(5):  # rooms south and north of the corridor, 0.9 m doors, beds and cupboards
+        x = 0.5 + i * 4.3
+        _box(occ, res, x + 3.7, 0, x + 3.7 + t, 4.0)
+        _box(occ, res, x + 3.7, 6.4, x + 3.7 + t, h_m)
+        _box(occ, res, x + 1.2, 4.0, x + 2.1, 4.0 + t, value=False)
+        if i != 2:  # one north room has no door: seen from nowhere reachable
+            _box(occ, res, x + 1.2, 6.2, x + 2.1, 6.2 + t, value=False)
+        _box(occ, res, x + 0.3, 0.5, x + 1.2, 2.5)  # bed against the south room's wall
+        _box(occ, res, x + 2.8, 0.3, x + 3.5, 0.9)  # cupboard in its corner, a 0.1 m gap behind
+        _box(occ, res, x + 0.3, 11.0, x + 1.2, 13.5)  # the north room's bed
+    _box(occ, res, 25.0, 6.0, 27.0, 8.0)  # the nurses' station in the wide end
+    for x, y in [(23.5, 2.0), (28.0, 11.0)]:  # pillars
+        _box(occ, res, x, y, x + 0.35, y + 0.35)
+    return occ
+
+
 def main(argv: list[str]) -> int:
     out = Path(argv[1] if len(argv) > 1 else "out/check-maps")
     out.mkdir(parents=True, exist_ok=True)
     _write(out, "office", office(), 0.05, (-7.3, 4.1))
     _write(out, "warehouse", warehouse(), 0.03, (2.0, -1.5))
-    print(f"wrote {out}/office.yaml and {out}/warehouse.yaml")
+    _write(out, "ward", ward(), 0.04, (12.5, -30.2))
+    print(f"wrote {out}/office.yaml, {out}/warehouse.yaml and {out}/ward.yaml")
     return 0
 
 
