@@ -21,6 +21,6 @@ RUN pip install --no-deps --no-build-isolation . \
  && useradd --create-home --uid 1000 mada \
  && mkdir -p /recordings /out /state
 # Starts as root only to take the host user's uid from the mounted secret and to make the
-# bind-mounted folders writable, then runs the command as that user (services/container.py).
-ENTRYPOINT ["python", "-m", "services.container"]
+# bind-mounted folders writable, then runs the command as that user (services/runtime/container.py).
+ENTRYPOINT ["python", "-m", "services.runtime.container"]
 CMD ["mada", "--help"]

@@ -49,7 +49,7 @@ clean:
 # Credentials of the access-controlled compose router, one per service, plus the robot side's
 # zenoh-bridge-ros2dds (user ros2dds): secrets/ros2dds.json5 is its complete configuration, to copy
 # to the robot (MADA_ROUTER: the endpoint the robot reaches this machine's router at). Never
-# committed; 0600, owned by you: the containers run as you (services/container.py). Also makes the
+# committed; 0600, owned by you: the containers run as you (services/runtime/container.py). Also makes the
 # output folders, so that they are yours from the start, and secrets/state.key, the key that signs the
 # services' snapshots (kept across `docker compose up`s, outside the state folder).
 MADA_ROUTER ?= tcp/$(shell hostname):7447

@@ -14,7 +14,7 @@
 # Without --exit-code-from the four services still stop at the end of the mission; only the router
 # stays up (Ctrl-C or `docker compose down`).
 #
-# Who owns what: the services start as root only in their entrypoint (services/container.py), which
+# Who owns what: the services start as root only in their entrypoint (services/runtime/container.py), which
 # runs the command as the uid:gid owning the mounted secret, i.e. the host user who ran
 # `make secrets` (any uid, root included), and hands the bind-mounted output folders to that user.
 # Secrets stay 0600 on the host; outputs are the host user's.
@@ -57,7 +57,7 @@ x-service: &service
   restart: on-failure
   healthcheck: &health
     # reads the heartbeat file (no zenoh session per probe)
-    test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+    test: ["CMD", "python", "-m", "services.runtime.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
            "planner"]
     interval: 15s
     timeout: 5s
@@ -116,7 +116,7 @@ services:
         target: state.key
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+      test: ["CMD", "python", "-m", "services.runtime.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
              "perception"]
 
   planner:
@@ -138,7 +138,7 @@ services:
         target: state.key
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+      test: ["CMD", "python", "-m", "services.runtime.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
              "follower"]
 
   simulator:
@@ -176,7 +176,7 @@ services:
       - ./out/compose:/out
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+      test: ["CMD", "python", "-m", "services.runtime.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
              "simulator"]
 
   # ---- hardware profile: `docker compose --profile hardware up bridge` ------------------------
@@ -190,7 +190,7 @@ services:
         target: state.key
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+      test: ["CMD", "python", "-m", "services.runtime.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
              "perception"]
 
   planner-rt:
@@ -212,7 +212,7 @@ services:
         target: state.key
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+      test: ["CMD", "python", "-m", "services.runtime.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
              "follower"]
 
   bridge:
@@ -269,7 +269,7 @@ services:
       - ${MADA_MAPS_DIR:-./config/maps}:/maps:ro
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
+      test: ["CMD", "python", "-m", "services.runtime.health", "--heartbeat", "/tmp/mada-heartbeat", "--max-age", "10",
              "bridge"]
 
 # Zenoh credentials and the snapshots' signing key (never committed): `make secrets`, config/README.md.

@@ -9,7 +9,7 @@ that breaks one is counted and logged like a malformed payload and never reaches
 - **indices within the map**: ``ObservedDelta`` flat indices below ``H * W`` (and counts at most
   ``H * W``); ``DynamicAreas`` cells with ``0 <= row < H``, ``0 <= col < W`` and at most ``H * W``
   cells in all;
-- **steps within a window** (``StepWindow``, used by ``services.lockstep.StepJoiner``): a lockstep
+- **steps within a window** (``StepWindow``, used by ``services.runtime.lockstep.StepJoiner``): a lockstep
   service processes the steps of the simulator one after the other, so once it has processed step
   k it takes k + 1 next, answers k - keep .. k again from its cache, and refuses anything else; no
   step is ever above the mission's last step (``max_time_s / dt_s``);

@@ -1,7 +1,15 @@
 """mada services: the distributed MADA stack (Marchukov & Montano, Sec. 7-8) as Zenoh processes.
 
-Each sub-package is one process; ``services.runtime`` is the session / pub-sub / liveliness glue
-they share. Key names are in ``common.keys``, message types in ``common.messages``.
+Three things live here:
+
+- the processes, one folder each: ``simulator``, ``bridge`` (a real robot instead of the
+  simulator), ``perception``, ``planner``, ``follower`` (``python -m services.<name>``, ``mada-<name>``);
+- ``commands``: the ``mada`` command line (``mada mission``, ``up``, ``offline``, ``sweep``, ``bench``);
+- ``runtime``: what every process shares (the Zenoh session and node, the service skeleton,
+  lockstep, checkpoints, the mission options, the output files, the healthcheck).
+
+``viz`` is the Rerun / figure adapter. Key names are in ``common.keys``, message types in
+``common.messages``.
 """
 
 import os as _os

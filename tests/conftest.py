@@ -23,12 +23,12 @@ def shared_maps_dir() -> Path | None:
 
 
 def mada_command() -> list[str]:
-    """The installed console script next to this interpreter, else `python -m services.cli`."""
+    """The installed console script next to this interpreter, else `python -m services.commands.cli`."""
     script = Path(sys.executable).with_name("mada")
     if script.is_file() and os.access(script, os.X_OK):
         return [str(script)]
     found = shutil.which("mada")
-    return [found] if found else [sys.executable, "-m", "services.cli"]
+    return [found] if found else [sys.executable, "-m", "services.commands.cli"]
 
 
 @pytest.fixture(scope="session")
@@ -55,7 +55,7 @@ def run_mada() -> Callable[..., subprocess.CompletedProcess[str]]:
 
 @pytest.fixture(scope="session", autouse=True)
 def state_key_outside_home(tmp_path_factory):
-    """Snapshots are signed with a key kept outside the state folder (services/checkpoint.py); the
+    """Snapshots are signed with a key kept outside the state folder (services/runtime/checkpoint.py); the
     tests (and the services they start, which inherit the environment) use one of their own
     instead of creating ~/.config/mada/state.key."""
     key = tmp_path_factory.mktemp("state-key") / "state.key"

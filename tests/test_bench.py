@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.grid import GridMap
-from services.bench import resample_grid
+from services.commands.bench import resample_grid
 
 
 def _number(v) -> bool:

@@ -28,7 +28,7 @@ from common.maps.ros_map import load_ros_map, save_ros_map
 from common.robot import RobotConfig
 from services.bridge.service import BridgeConfig, load_bridge_toml, safe_command
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
-from services.service_base import grid_of
+from services.runtime.service_base import grid_of
 
 DEADLINE_S = 30.0
 START = Pose2D(2.0, 4.0, 0.0)

@@ -32,11 +32,11 @@ from common.mission.perception_stage import PerceptionStage
 from common.mission.planner_stage import PlannerStage
 from common.mission.setup import prepare_mission
 from common.mission.sim_side import SimulationSide
-from services import checkpoint
-from services.checkpoint import StateConfig, StateStore, fingerprint, resume
 from services.follower.service import FollowerState
 from services.perception.service import PerceptionState
 from services.planner.service import PlannerState, _Trace
+from services.runtime import checkpoint
+from services.runtime.checkpoint import StateConfig, StateStore, fingerprint, resume
 from services.simulator.service import SimulatorState
 
 SERVICES = ("perception", "planner", "follower", "simulator")
@@ -287,8 +287,8 @@ def test_the_planner_and_perception_refuse_maps_of_another_grid(follower_setup):
 
 def test_a_simulator_on_a_snapshot_of_an_unknown_version_exits_with_one_line(tmp_path):
     from common.mission.setup import resolve_config, setup_from_grid
-    from services.cli import build_parser
-    from services.mission_options import mission_config_from_args
+    from services.commands.cli import build_parser
+    from services.runtime.mission_options import mission_config_from_args
 
     resolved, scenario = resolve_config(mission_config_from_args(build_parser().parse_args(
         ["mission", "--max-time", "1"])))

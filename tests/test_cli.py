@@ -320,8 +320,8 @@ def test_config_file_sets_the_mission_and_options_win(tmp_path, run_mada):
     s = _summary(out)
     assert s["seed"] == 4 and s["mission_time_s"] <= 3.0 + 1e-9  # the option wins, the file sets the rest
     assert s["o_th"] == 0.2 and s["obstacles"] == load_scenario("small").obstacle_presets["dense"]
-    from services.cli import parse_args
-    from services.mission_options import mission_config_from_args
+    from services.commands.cli import parse_args
+    from services.runtime.mission_options import mission_config_from_args
 
     args = parse_args(["up", "--config", str(cfg), "--max-time", "5"])
     mission = mission_config_from_args(args)
@@ -335,7 +335,7 @@ def test_config_file_sets_the_mission_and_options_win(tmp_path, run_mada):
 
 
 def test_format_progress():
-    from services.progress import format_progress
+    from services.commands.progress import format_progress
 
     line = format_progress(sim_s=30.0, max_s=120.0, monitored=0.25, wall_s=10.0, label="mission x")
     assert line.startswith("mission x:") and "30.0 / 120 s" in line and "25.0 %" in line

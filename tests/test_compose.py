@@ -2,7 +2,7 @@
 
 docker-compose.yml must satisfy the compose-spec schema; each service's command must be a
 console script of pyproject.toml whose target imports; the healthchecks must call the
-importable `services.health`; the router image must be the installed Zenoh version; every
+importable `services.runtime.health`; the router image must be the installed Zenoh version; every
 Zenoh JSON5 config must load; the simulator's compose command must parse with its own options.
 """
 
@@ -104,14 +104,15 @@ def _service_of(svc: dict) -> str:
 
 def test_healthchecks_read_their_own_service_heartbeat(compose):
     """Cheap probes: the heartbeat file the service writes (MADA_HEARTBEAT), no zenoh session."""
-    health = importlib.import_module("services.health")
+    health = importlib.import_module("services.runtime.health")
     assert callable(health.main)
     for name, svc in _mada_services(compose).items():
         check = svc.get("healthcheck")
         assert check, f"{name} has no healthcheck"
         test = [str(a) for a in check["test"]]
         assert test[0] in ("CMD", "CMD-SHELL"), test
-        assert "services.health" in test and test[test.index("services.health") - 1] == "-m", test
+        module = "services.runtime.health"
+        assert module in test and test[test.index(module) - 1] == "-m", test
         assert test[-1] == _service_of(svc), f"{name}: the healthcheck asks for {test[-1]!r}"
         assert "--heartbeat" in test, f"{name}: the healthcheck would open a zenoh session per probe"
         assert test[test.index("--heartbeat") + 1] == svc["environment"]["MADA_HEARTBEAT"], name
@@ -128,7 +129,7 @@ def test_the_router_healthcheck_is_a_tcp_connect_and_services_wait_for_it(compos
 
 
 def test_the_heartbeat_check(tmp_path):
-    from services.health import heartbeat_ok
+    from services.runtime.health import heartbeat_ok
 
     beat = tmp_path / "beat"
     assert not heartbeat_ok(beat, "planner", 10.0)[0]  # no file yet
@@ -170,9 +171,9 @@ def test_router_config_is_mounted_from_config(compose):
 
 
 def test_the_router_renders_the_acl_for_its_robot_like_mada_up(compose, tmp_path):
-    """The compose router's sed gives the same ACL as services.access.render_acl (used by `mada up
+    """The compose router's sed gives the same ACL as services.commands.access.render_acl (used by `mada up
     --realtime` and the ACL tests); a robot name that is not one key chunk is refused."""
-    from services.access import render_acl
+    from services.commands.access import render_acl
 
     script = _router_render_script(compose["services"]["router"])
     script = script[: script.index("if [ -x /entrypoint.sh ]")]  # render only, start no router
@@ -213,8 +214,8 @@ def test_every_variable_has_a_default():
 
 
 def test_simulator_command_parses_with_its_own_options(compose, monkeypatch):
-    from services.mission_options import mission_config_from_args
-    from services.service_base import ServiceParser, add_service_options
+    from services.runtime.mission_options import mission_config_from_args
+    from services.runtime.service_base import ServiceParser, add_service_options
     from services.simulator.service import configure
 
     sim = compose["services"]["simulator"]
@@ -235,7 +236,7 @@ def test_simulator_command_parses_with_its_own_options(compose, monkeypatch):
 def test_every_service_can_stream_to_a_viewer_on_the_host(compose, monkeypatch):
     """MADA_VIEWER (empty by default: recordings) reaches every service, and host.docker.internal
     names the host from a container, where `rerun` listens for a live view."""
-    from services.service_base import ServiceParser, add_service_options
+    from services.runtime.service_base import ServiceParser, add_service_options
 
     for name, svc in _mada_services(compose).items():
         assert svc["environment"]["MADA_VIEWER"] == "${MADA_VIEWER:-}", name
@@ -250,7 +251,7 @@ def test_every_service_can_stream_to_a_viewer_on_the_host(compose, monkeypatch):
 
 def test_bridge_command_parses_and_runs_the_planning_services_in_real_time(compose, monkeypatch):
     from services.bridge.service import bridge_config, configure
-    from services.service_base import ServiceParser, add_service_options
+    from services.runtime.service_base import ServiceParser, add_service_options
 
     services = compose["services"]
     bridge = services["bridge"]
@@ -274,9 +275,9 @@ def test_bridge_command_parses_and_runs_the_planning_services_in_real_time(compo
 
 
 def test_the_services_run_as_the_owner_of_their_secret(compose):
-    """The image's entrypoint (services/container.py) and the folders it hands to the host user."""
+    """The image's entrypoint (services/runtime/container.py) and the folders it hands to the host user."""
     text = DOCKERFILE.read_text()
-    assert 'ENTRYPOINT ["python", "-m", "services.container"]' in text
+    assert 'ENTRYPOINT ["python", "-m", "services.runtime.container"]' in text
     for name, svc in _mada_services(compose).items():
         env = svc["environment"]
         writable = set(env["MADA_WRITABLE"].split(":"))
@@ -311,7 +312,7 @@ def test_dockerfile_copies_only_files_that_exist():
 
 # -- the image's entrypoint and the mission choice, without Docker --------------------------------
 def test_the_entrypoint_takes_the_secret_owner_and_hands_over_the_folders(tmp_path):
-    from services.container import prepare_dirs, run_as
+    from services.runtime.container import prepare_dirs, run_as
 
     secret = tmp_path / "zenoh_client.json5"
     secret.write_text("{}")
@@ -330,7 +331,7 @@ def test_the_entrypoint_takes_the_secret_owner_and_hands_over_the_folders(tmp_pa
     assert prepare_dirs([docker_made], other)
     assert docker_made.stat().st_uid == 1234 and (docker_made / "inside").stat().st_uid == 0  # not recursive
     env = dict(os.environ, MADA_RUN_AS_OWNER_OF=str(secret), MADA_WRITABLE=str(tmp_path / "out"))
-    argv = [sys.executable, "-m", "services.container", "sh", "-c", "id -u; id -g; echo $HOME"]
+    argv = [sys.executable, "-m", "services.runtime.container", "sh", "-c", "id -u; id -g; echo $HOME"]
     proc = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=REPO_ROOT, timeout=60)
     assert proc.returncode == 0, proc.stderr
     try:
@@ -344,7 +345,7 @@ def test_the_entrypoint_takes_the_secret_owner_and_hands_over_the_folders(tmp_pa
 
 def test_each_start_is_a_new_mission_unless_one_was_interrupted_or_resume_is_asked(tmp_path):
     from common.errors import UserInputError
-    from services.checkpoint import choose_mission, read_marker, write_marker
+    from services.runtime.checkpoint import choose_mission, read_marker, write_marker
 
     ids = iter(f"m{i}" for i in range(10))
 

@@ -30,8 +30,8 @@ def _experiment(base: dict | None = None, grid: dict | None = None) -> dict:
 
 # -- defaults: one value everywhere ---------------------------------------------------------------
 def test_every_key_defaults_to_its_field_and_the_options_agree():
-    from services.cli import parse_args
-    from services.mission_options import mission_config_from_args
+    from services.commands.cli import parse_args
+    from services.runtime.mission_options import mission_config_from_args
 
     flat = MissionConfig().to_flat()
     keys = config_keys()
@@ -75,8 +75,8 @@ def test_a_field_added_to_a_component_config_is_an_option_and_a_sweep_key(tmp_pa
     probe = textwrap.dedent("""
         import json
         from common.experiments.grid import expand_runs, parse_experiment
-        from services.cli import parse_args
-        from services.mission_options import mission_config_from_args
+        from services.commands.cli import parse_args
+        from services.runtime.mission_options import mission_config_from_args
         cfg = mission_config_from_args(parse_args(["mission", "--paper-follower.probe-gain-x", "3.5"]))
         exp = {"name": "p", "seeds": [0], "grid": {"paper_follower": {"probe_gain_x": [1.0, 2.0]}}}
         runs = expand_runs(parse_experiment(exp))
@@ -84,8 +84,9 @@ def test_a_field_added_to_a_component_config_is_an_option_and_a_sweep_key(tmp_pa
                           for r in runs], [dict(r.params) for r in runs]]))
     """)
     env = dict(os.environ, PYTHONPATH=str(tmp_path), PYTHONDONTWRITEBYTECODE="1")
-    help_text = subprocess.run([sys.executable, "-m", "services.cli", "mission", "--help"], cwd=tmp_path,
-                               env=env, capture_output=True, text=True, timeout=120, check=True).stdout
+    help_text = subprocess.run([sys.executable, "-m", "services.commands.cli", "mission", "--help"],
+                               cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120,
+                               check=True).stdout
     text = " ".join(help_text.split())
     assert "--paper-follower.probe-gain-x X a probe field, unitless (default: 2.75)" in text, text
     out = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env, capture_output=True,
@@ -96,8 +97,8 @@ def test_a_field_added_to_a_component_config_is_an_option_and_a_sweep_key(tmp_pa
 
 
 def test_section_keys_in_sweeps_and_config_files_as_dotted_keys_or_tables(tmp_path):
-    from services.cli import parse_args
-    from services.mission_options import mission_config_from_args
+    from services.commands.cli import parse_args
+    from services.runtime.mission_options import mission_config_from_args
 
     dotted = expand_runs(parse_experiment(_experiment(
         base={"dwa_follower.n_v": 9}, grid={"paper_follower.wall_saturation_m": [0.45, 0.6]})))
@@ -113,8 +114,8 @@ def test_section_keys_in_sweeps_and_config_files_as_dotted_keys_or_tables(tmp_pa
 
 
 def test_mada_up_passes_every_changed_option_to_the_simulator():
-    from services.cli import parse_args
-    from services.mission_options import add_mission_options, mission_argv, mission_config_from_args
+    from services.commands.cli import parse_args
+    from services.runtime.mission_options import add_mission_options, mission_argv, mission_config_from_args
 
     args = parse_args(["up", "--seed", "3", "--fmm-corridor", "--safety-layer", "off", "--start", "1.5,2.5",
                        "--paper-follower.wall-saturation-m", "none", "--sim.still-s", "2,4.5",
@@ -213,7 +214,7 @@ def test_a_config_file_counts_in_a_service_parser_and_options_given_win(tmp_path
     still counts, for every option not on the command line, even one given with its default value."""
     import argparse
 
-    from services.mission_options import add_mission_options, mission_config_from_args
+    from services.runtime.mission_options import add_mission_options, mission_config_from_args
 
     file = tmp_path / "mission.toml"
     file.write_text('seed = 5\nmax_time_s = 2\nsafety_layer = false\nstart = [3.0, 2.2, 0.0]\n'
@@ -236,7 +237,8 @@ def test_section_options_reach_every_service_of_mada_up(tmp_path):
     trajectories = {}
     for name, argv in {"up": ["up", *args, *sections], "mission": ["mission", *args, *sections],
                        "default": ["mission", *args]}.items():
-        proc = subprocess.run([sys.executable, "-m", "services.cli", *argv, "--out", str(tmp_path / name)],
+        proc = subprocess.run([sys.executable, "-m", "services.commands.cli", *argv,
+                               "--out", str(tmp_path / name)],
                               capture_output=True, text=True, timeout=300, cwd=REPO_ROOT)
         assert proc.returncode == 0, proc.stderr
         trajectories[name] = np.loadtxt(tmp_path / name / "trajectory.csv", delimiter=",", skiprows=1)

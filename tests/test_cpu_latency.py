@@ -1,4 +1,4 @@
-"""The PM QoS hold `mada up` keeps during a lockstep mission (services/cpu_latency.py)."""
+"""The PM QoS hold `mada up` keeps during a lockstep mission (services/commands/cpu_latency.py)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import sys
 import pytest
 
 from common.errors import UserInputError
-from services.cpu_latency import CpuLatencyHold, parse_latency
-from services.launcher import cpu_latency_setting
+from services.commands.cpu_latency import CpuLatencyHold, parse_latency
+from services.commands.launcher import cpu_latency_setting
 
 
 def test_parse_latency():
@@ -55,7 +55,7 @@ def test_the_default_is_zero_in_lockstep_and_off_in_real_time(monkeypatch):
 
 
 def test_a_bad_option_is_one_error_line():
-    proc = subprocess.run([sys.executable, "-m", "services.cli", "up", "--cpu-latency-us", "soon"],
+    proc = subprocess.run([sys.executable, "-m", "services.commands.cli", "up", "--cpu-latency-us", "soon"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     lines = [ln for ln in proc.stderr.splitlines() if "error" in ln]

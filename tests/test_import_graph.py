@@ -1,5 +1,7 @@
-"""No import circle among the project's modules (issue 20): `services/cli.py` <-> `launcher.py` <->
-`mission_cmd.py` was one, hidden in imports inside functions.
+"""No import circle among the project's modules (issue 20): `services/commands/cli.py` <-> `launcher.py`
+<-> `mission_cmd.py` was one, hidden in imports inside functions. And the three groups of `services/`
+stay layered: the processes and the commands import the runtime; no process imports a command, no
+command imports a process (`mada up` starts them as programs), the runtime imports neither.
 
 Every import statement of common/ and services/ counts, at module level or inside a function; an
 import of a package counts as an import of its ``__init__``. The strongly connected components of
@@ -104,14 +106,16 @@ def test_no_import_circle_in_common_and_services():
     files = module_files()
     known = set(files)
     graph = {name: imports_of(name, path, known) for name, path in files.items()}
-    assert "services.launcher" in graph["services.cli"]  # the parser sees imports inside functions
+    # the parser sees imports inside functions
+    assert "services.commands.launcher" in graph["services.commands.cli"]
     found = cycles(graph)
     assert not found, "import circles:\n" + "\n".join(" <-> ".join(c) for c in found)
 
 
 PROCESSES = ("services.simulator", "services.bridge", "services.planner", "services.perception",
              "services.follower")
-COMMANDS = ("services.cli", "services.launcher", "services.mission_cmd", "services.sweep", "services.bench")
+COMMANDS = "services.commands"  # the `mada` command line: cli, mission_cmd, launcher, sweep, bench, ...
+RUNTIME = "services.runtime"  # what every process shares
 
 
 def _graph() -> dict[str, set[str]]:
@@ -120,25 +124,62 @@ def _graph() -> dict[str, set[str]]:
     return {name: imports_of(name, path, known) for name, path in files.items()}
 
 
-def test_no_process_imports_the_command_line():
-    """The processes (simulator, bridge, ...) take the mission options from `services.mission_options`
-    and write their outputs with `services.output_files`; no process imports a `mada` command module
-    (the CLI, `mada up`, `mada mission`, `mada sweep`, `mada bench`)."""
+def _in(name: str, package: str | tuple[str, ...]) -> bool:
+    packages = (package,) if isinstance(package, str) else package
+    return any(name == p or name.startswith(p + ".") for p in packages)
+
+
+def test_the_three_groups_are_where_the_rules_look():
+    """The rules below name the processes, the commands and the runtime by package: each holds the
+    modules it should (an empty group would pass every rule)."""
     graph = _graph()
-    processes = [name for name in graph if name.startswith(PROCESSES)]
+    assert {"services.commands.cli", "services.commands.launcher", "services.commands.mission_cmd",
+            "services.commands.sweep", "services.commands.bench"} <= set(graph)
+    assert {"services.runtime.node", "services.runtime.step_service", "services.runtime.mission_host",
+            "services.runtime.service_config", "services.runtime.service_base", "services.runtime.checkpoint",
+            "services.runtime.lockstep", "services.runtime.mission_options",
+            "services.runtime.output_files"} <= set(graph)
+    top = {name for name in graph if name.count(".") == 1 and name.startswith("services.")}
+    assert top == {*PROCESSES, COMMANDS, RUNTIME, "services.viz"}, sorted(top)  # no loose module
+
+
+def test_no_process_imports_the_command_line():
+    """The processes (simulator, bridge, ...) take the mission options from
+    `services.runtime.mission_options` and write their outputs with `services.runtime.output_files`; no
+    process imports a `mada` command module (`services.commands`: the CLI, `mada up`, `mada mission`,
+    `mada sweep`, `mada bench`, their progress lines, ...)."""
+    graph = _graph()
+    processes = [name for name in graph if _in(name, PROCESSES)]
     assert len(processes) >= 10  # every module of the five process folders
     for name in processes:
-        assert not graph[name] & set(COMMANDS), (name, sorted(graph[name] & set(COMMANDS)))
+        bad = {t for t in graph[name] if _in(t, COMMANDS)}
+        assert not bad, (name, sorted(bad))
 
 
-def test_the_shared_skeleton_imports_no_process():
-    """`step_service` (the template), `mission_host`, `service_config` and `service_base` sit below the
-    processes: they import none of them (so a process module never pulls in another)."""
+def test_the_shared_runtime_imports_no_process_and_no_command():
+    """The runtime (`step_service`, the template; `mission_host`, `service_config`, `service_base`,
+    `checkpoint`, `lockstep`, ...) sits below the processes and the commands: it imports none of them
+    (so a process module never pulls in another, nor the command line)."""
     graph = _graph()
-    for name in ("services.step_service", "services.mission_host", "services.service_config",
-                 "services.service_base", "services.checkpoint", "services.lockstep"):
-        assert not {t for t in graph[name] if t.startswith(PROCESSES)}, name
+    runtime = [name for name in graph if _in(name, RUNTIME)]
+    for name in runtime:
+        bad = {t for t in graph[name] if _in(t, (*PROCESSES, COMMANDS))}
+        assert not bad, (name, sorted(bad))
     for name in ("services.perception.service", "services.planner.service", "services.follower.service"):
-        assert "services.step_service" in graph[name], name
+        assert "services.runtime.step_service" in graph[name], name
     for name in ("services.simulator.service", "services.bridge.service"):
-        assert "services.mission_host" in graph[name], name
+        assert "services.runtime.mission_host" in graph[name], name
+
+
+def test_no_command_imports_a_process_and_viz_imports_neither():
+    """`mada up` starts the processes as programs (``python -m services.<name>``), it never imports
+    them; the Rerun / figure adapter (`services.viz`) imports no process and no command."""
+    graph = _graph()
+    for name in graph:
+        if _in(name, COMMANDS):
+            bad = {t for t in graph[name] if _in(t, PROCESSES)}
+        elif _in(name, "services.viz"):
+            bad = {t for t in graph[name] if _in(t, (*PROCESSES, COMMANDS))}
+        else:
+            continue
+        assert not bad, (name, sorted(bad))

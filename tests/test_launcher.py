@@ -16,8 +16,8 @@ from services.runtime import Node, ZenohConfig
 def test_mada_up_reports_a_killed_service_by_name(tmp_path):
     robot = f"t-up-{os.getpid()}"
     up = subprocess.Popen(
-        [sys.executable, "-m", "services.cli", "up", "--map", "small", "--seed", "0", "--max-time", "300",
-         "--robot", robot, "--no-rrd", "--out", str(tmp_path / "up")],
+        [sys.executable, "-m", "services.commands.cli", "up", "--map", "small", "--seed", "0",
+         "--max-time", "300", "--robot", robot, "--no-rrd", "--out", str(tmp_path / "up")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:

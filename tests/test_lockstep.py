@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.message_rules import StepWindow
-from services.lockstep import StepJoiner
 from services.runtime import Queue
+from services.runtime.lockstep import StepJoiner
 
 
 @dataclass(frozen=True)

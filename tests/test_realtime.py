@@ -14,7 +14,7 @@ import time
 
 from common import messages as m
 from common.keys import Keys
-from services.launcher import stop_processes
+from services.commands.launcher import stop_processes
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
 DEADLINE_S = 60.0
@@ -26,7 +26,7 @@ def test_mada_up_in_real_time_makes_progress(tmp_path):
         [
             sys.executable,
             "-m",
-            "services.cli",
+            "services.commands.cli",
             "up",
             "--map",
             "small",

@@ -30,10 +30,10 @@ from common import messages as m
 from common.keys import Keys
 from common.mission.runner import run_mission
 from common.mission.summary import comparable
-from services.cli import build_parser
-from services.launcher import stop_processes
-from services.mission_options import mission_config_from_args
+from services.commands.cli import build_parser
+from services.commands.launcher import stop_processes
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
+from services.runtime.mission_options import mission_config_from_args
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SERVICES = ("perception", "planner", "follower", "simulator")

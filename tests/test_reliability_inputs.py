@@ -17,7 +17,7 @@ import pytest
 
 from common import messages as m
 from common.keys import Keys
-from services.launcher import stop_processes
+from services.commands.launcher import stop_processes
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -85,7 +85,7 @@ def test_a_stopped_real_time_simulator_does_not_run_the_missed_steps(tmp_path):
 
 
 def _mada(*args, timeout_s=120.0):
-    return subprocess.run([sys.executable, "-m", "services.cli", *map(str, args)], cwd=REPO_ROOT,
+    return subprocess.run([sys.executable, "-m", "services.commands.cli", *map(str, args)], cwd=REPO_ROOT,
                           capture_output=True, text=True, timeout=timeout_s,
                           env=dict(os.environ, MPLBACKEND="Agg"))
 
@@ -120,7 +120,7 @@ def test_bad_maps_outputs_and_people_counts_are_one_line_before_the_mission(tmp_
 
 def test_a_second_mada_up_on_a_live_out_folder_is_refused(tmp_path):
     """Row 8: the first mission printed the second one's summary."""
-    from services.output_files import OutLock
+    from services.runtime.output_files import OutLock
 
     out = tmp_path / "out"
     with OutLock(out):  # a live mission holds the folder
@@ -137,7 +137,8 @@ def test_a_failed_output_write_leaves_no_summary_beside_a_partial_trajectory(tmp
     from common.errors import UserInputError
     from common.mission.config import MissionConfig
     from common.mission.runner import run_mission
-    from services import mission_cmd, output_files
+    from services.commands import mission_cmd
+    from services.runtime import output_files
 
     result = run_mission(MissionConfig(map="small", seed=1, max_time_s=1.0))
     real = output_files.os.fsync

@@ -22,10 +22,10 @@ from common import messages as m
 from common.keys import Keys
 from common.mission.runner import run_mission
 from common.mission.setup import resolve_config
-from services.cli import build_parser
-from services.mission_options import mission_config_from_args
+from services.commands.cli import build_parser
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
-from services.service_base import map_msg
+from services.runtime.mission_options import mission_config_from_args
+from services.runtime.service_base import map_msg
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 MISSION = ["--map", "small", "--seed", "1", "--max-time", "12"]

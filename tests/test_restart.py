@@ -1,7 +1,7 @@
 """Crash and restart: kill -9 a service mid-mission, start it again, and the mission goes on.
 
 With `--state-dir` every service logs each step before processing it and snapshots its state
-(services/checkpoint.py); a restarted one replays its log and resumes where it stopped. The
+(services/runtime/checkpoint.py); a restarted one replays its log and resumes where it stopped. The
 strongest check is that the whole mission is then the uninterrupted one bit for bit: the same
 summary and trajectory as the in-process `run_mission` of the same configuration.
 
@@ -38,12 +38,12 @@ from common.mission.runner import run_mission
 from common.mission.setup import prepare_mission
 from common.mission.sim_side import SimulationSide
 from common.mission.summary import comparable
-from services.checkpoint import StateConfig, StateStore, fingerprint, pack_messages, resume
+from services.commands.launcher import stop_processes
 from services.follower.service import FollowerState
-from services.launcher import stop_processes
 from services.perception.service import PerceptionState
 from services.planner.service import PlannerState
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
+from services.runtime.checkpoint import StateConfig, StateStore, fingerprint, pack_messages, resume
 from services.simulator.service import SimulatorState
 
 MAX_TIME_S = 40.0
@@ -291,7 +291,7 @@ def test_mada_up_restarts_a_killed_service_and_the_mission_is_unchanged(tmp_path
     robot, out = f"t-up-restart-{os.getpid()}", tmp_path / "up"
     env = {k: v for k, v in os.environ.items() if k not in ("MADA_RESTART", "MADA_STATE_DIR")}
     up = subprocess.Popen(
-        [sys.executable, "-m", "services.cli", "up", *MISSION_ARGS, "--robot", robot, "--no-rrd",
+        [sys.executable, "-m", "services.commands.cli", "up", *MISSION_ARGS, "--robot", robot, "--no-rrd",
          "--out", str(out), "--restart", "2"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
@@ -459,8 +459,8 @@ def test_a_service_on_a_damaged_log_exits_with_one_line_instead_of_resuming(tmp_
     """Row 6 as a process: the restarted simulator used to resume on the shortened log (exit 0, a
     different mission); now it refuses before the mission runs."""
     from common.mission.setup import resolve_config, setup_from_grid
-    from services.cli import build_parser
-    from services.mission_options import mission_config_from_args
+    from services.commands.cli import build_parser
+    from services.runtime.mission_options import mission_config_from_args
 
     args = ["--max-time", "1", "--mission-id", "m1"]
     resolved, scenario = resolve_config(mission_config_from_args(build_parser().parse_args(

@@ -30,8 +30,8 @@ import zenoh
 from common import messages as m
 from common.errors import ConfigError
 from common.keys import Keys
-from services.access import render_acl
-from services.launcher import stop_processes
+from services.commands.access import render_acl
+from services.commands.launcher import stop_processes
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -360,8 +360,8 @@ def test_mada_up_realtime_ignores_a_local_client_without_credentials(tmp_path):
     out, tmp = tmp_path / "out", tmp_path / "tmp"
     tmp.mkdir()
     log = tmp_path / "up.log"
-    argv = [sys.executable, "-m", "services.cli", "up", "--realtime", "--map", "small", "--seed", "1",
-            "--max-time", "12", "--robot", robot, "--no-rrd", "--out", str(out)]
+    argv = [sys.executable, "-m", "services.commands.cli", "up", "--realtime", "--map", "small",
+            "--seed", "1", "--max-time", "12", "--robot", robot, "--no-rrd", "--out", str(out)]
     attackers: list[Node] = []
     refused: list[str] = []
     with log.open("w") as f:

@@ -1,4 +1,5 @@
-"""The typed service configuration (services/service_config.py): built once from a process's options."""
+"""The typed service configuration (services/runtime/service_config.py): built once from a process's
+options."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from common.errors import ConfigError
-from services.service_base import ServiceParser, add_service_options, add_state_options
-from services.service_config import RecordingConfig, ServiceConfig
+from services.runtime.service_base import ServiceParser, add_service_options, add_state_options
+from services.runtime.service_config import RecordingConfig, ServiceConfig
 
 
 def _args(argv: list[str], *, state: bool = True):

@@ -25,7 +25,7 @@ from common.mission.planner_stage import PlannerStage
 from common.mission.setup import resolve_config, setup_from_grid
 from common.mission.sim_side import SimulationSide
 from services.runtime import Node, ZenohConfig, free_tcp_port, loopback_endpoint
-from services.service_base import map_msg
+from services.runtime.service_base import map_msg
 
 STEPS = 25
 DEADLINE_S = 30.0

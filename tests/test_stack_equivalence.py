@@ -28,7 +28,8 @@ SERVICE_ENTITIES = {
 
 def _mada(*argv: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "services.cli", *argv], capture_output=True, text=True, timeout=timeout
+        [sys.executable, "-m", "services.commands.cli", *argv], capture_output=True, text=True,
+        timeout=timeout,
     )
 
 

@@ -28,8 +28,8 @@ from common.experiments.results import (
     render_report,
     results_rows,
 )
-from services.progress import RunsProgress, format_runs_progress
-from services.sweep import run_sweep
+from services.commands.progress import RunsProgress, format_runs_progress
+from services.commands.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = {"small": {"non_dense": 10, "dense": 25}, "large": {"non_dense": 20, "dense": 40}}
@@ -405,7 +405,7 @@ def test_unknown_strategy_and_missing_dask_are_user_errors(tmp_path: Path, monke
 
 
 def test_cli_bad_experiment_exits_2(tmp_path: Path, capsys) -> None:
-    from services.cli import main
+    from services.commands.cli import main
 
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\nseeds = [0]\n[grid]\no_th = []\n')
@@ -441,7 +441,7 @@ def test_interrupt_then_resume_loses_and_repeats_nothing(tmp_path: Path) -> None
     (tmp_path / "tiny.toml").write_text(TINY)
     out = tmp_path / "out"
     runs_path = out / "runs.jsonl"
-    cmd = [sys.executable, "-m", "services.cli", "sweep", str(tmp_path / "tiny.toml"), "--jobs", "1",
+    cmd = [sys.executable, "-m", "services.commands.cli", "sweep", str(tmp_path / "tiny.toml"), "--jobs", "1",
            "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 60

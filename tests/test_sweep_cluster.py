@@ -47,7 +47,7 @@ strategy = ["mada", "madp"]
 
 
 def _env() -> dict[str, str]:
-    # the workers import this checkout's code (services.sweep.execute_run) as the client does
+    # the workers import this checkout's code (services.commands.sweep.execute_run) as the client does
     path = os.environ.get("PYTHONPATH")
     return dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{path}" if path else str(ROOT),
                 MPLBACKEND="Agg", PYTHONDONTWRITEBYTECODE="1")
@@ -159,7 +159,7 @@ def local_results(grid_file: Path, tmp_path_factory) -> str:
 
 
 def _sweep_argv(grid: Path, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "services.cli", "sweep", str(grid), "--out", str(out), *extra]
+    return [sys.executable, "-m", "services.commands.cli", "sweep", str(grid), "--out", str(out), *extra]
 
 
 def _sweep(grid: Path, out: Path, *extra: str, timeout_s: float = 300) -> subprocess.CompletedProcess:
@@ -225,7 +225,7 @@ def test_a_worker_killed_mid_mission_loses_and_repeats_nothing(cluster: Cluster,
 
 
 def test_a_worker_with_other_code_is_refused(cluster: Cluster, grid_file: Path, tmp_path: Path) -> None:
-    from services.sweep import code_fingerprint
+    from services.commands.sweep import code_fingerprint
 
     with cluster.client() as client:
         fingerprints = set(client.run(code_fingerprint).values())
@@ -234,8 +234,8 @@ def test_a_worker_with_other_code_is_refused(cluster: Cluster, grid_file: Path, 
     stale.mkdir()
     for package in ("common", "services"):  # this checkout's code with one file changed
         subprocess.run(["cp", "-r", str(ROOT / package), str(stale)], check=True)
-    (stale / "services" / "progress.py").write_text(
-        (ROOT / "services" / "progress.py").read_text() + "\n# another version\n")
+    (stale / "services" / "commands" / "progress.py").write_text(
+        (ROOT / "services" / "commands" / "progress.py").read_text() + "\n# another version\n")
     env = dict(_env(), PYTHONPATH=str(stale))
     cluster.start_worker("stale", env=env)
     try:

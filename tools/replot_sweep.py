@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from common.errors import UserInputError
 from common.experiments.grid import load_experiment
 from common.experiments.results import parse_runs
-from services.sweep import RUNS_FILE, runs_of_records, write_plots
+from services.commands.sweep import RUNS_FILE, runs_of_records, write_plots
 
 
 def main(argv: list[str]) -> int:

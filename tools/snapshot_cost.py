@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import services.checkpoint as cp
+import services.runtime.checkpoint as cp
 from common.mission.config import MissionConfig
 from common.mission.follower_stage import FollowerStage
 from common.mission.perception_stage import PerceptionStage

@@ -1,7 +1,7 @@
 """Evaluation experiments of the MADA paper (Sec. 8.2, Figs. 18-25): experiment TOML -> runs
 (`grid`), and the results table, group statistics, findings and report (`results`).
 
-Both modules are pure (no processes, no plotting); `services/sweep.py` executes the runs."""
+Both modules are pure (no processes, no plotting); `services/commands/sweep.py` executes the runs."""
 
 from common.experiments.grid import (
     METRICS,

@@ -1,6 +1,6 @@
 """Results of a sweep (paper Sec. 8.1.4 metrics, Sec. 8.2 Figs. 18-25): resume bookkeeping of
 ``runs.jsonl``, the flat results table, per-group statistics, findings and ``report.md``. Pure:
-functions of bytes / records in, values / text out; `services/sweep.py` does the files.
+functions of bytes / records in, values / text out; `services/commands/sweep.py` does the files.
 
 ``runs.jsonl`` holds one JSON object per finished mission, appended as soon as it ends::
 

@@ -1,5 +1,5 @@
 """The keys of the mission configuration, derived from its fields: what the CLI options and the sweep
-keys are made of (`services.mission_options`, `common.experiments.grid`).
+keys are made of (`services.runtime.mission_options`, `common.experiments.grid`).
 
 One `ConfigKey` per field of `MissionConfig` and of each of its sections, except the section fields
 the mission sets itself (`common.mission.config.BINDINGS`). A key's default is the field's default,

@@ -46,7 +46,7 @@ class FollowerStage:
         """The people-aware safety layer, None when off."""
         return self._safety
 
-    # -- snapshots (services/checkpoint.py): a versioned dict of plain data -------------------------
+    # -- snapshots (services/runtime/checkpoint.py): a versioned dict of plain data -------------------------
     def state(self) -> dict:
         """The path followed and the follower's own `state()`; plan, robot and config come from the
         set-up (``follower`` and ``safety_layer`` are kept to refuse a state of another stage)."""

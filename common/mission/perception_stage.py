@@ -51,7 +51,7 @@ class PerceptionStage:
         self.tracks: tuple = ()  # the latest tracks (Track), for figures and state snapshots
         self.areas: tuple = ()  # the latest dynamic areas (DynamicArea)
 
-    # -- snapshots (services/checkpoint.py) -------------------------------------------------------
+    # -- snapshots (services/runtime/checkpoint.py) -------------------------------------------------------
     def state(self) -> dict:
         """The observed cells, the tracks and the dynamic-area memory, as plain data."""
         return {"v": _STATE_VERSION, "observed": self.observed.state(), "tracker": self._tracker.state(),

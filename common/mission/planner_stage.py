@@ -67,7 +67,7 @@ class PlannerStage:
         self._state = "running"
         self._fronts = FrontCache()  # the FMM front of the last path, reused by the next (same goal)
 
-    # -- snapshots (services/checkpoint.py) -------------------------------------------------------
+    # -- snapshots (services/runtime/checkpoint.py) -------------------------------------------------------
     def state(self) -> dict:
         """The observed cells, the strategy, the path, the last decision, the timers and the front."""
         return {

@@ -82,7 +82,7 @@ class SimulationSide:
         self._sensed_ahead: Sensed | None = None  # the next step's sensing, from an adopted preview
         self._record()
 
-    # -- snapshots (services/checkpoint.py) -------------------------------------------------------
+    # -- snapshots (services/runtime/checkpoint.py) -------------------------------------------------------
     def state(self) -> dict:
         """The world, the metrics so far, the end and the sensing of an adopted preview, as plain data."""
         met = self.metrics

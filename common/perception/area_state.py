@@ -1,4 +1,4 @@
-"""The dynamic-area memory as plain data (services/checkpoint.py): what `DynamicAreaBuilder` keeps.
+"""The dynamic-area memory as plain data (services/runtime/checkpoint.py): what `DynamicAreaBuilder` keeps.
 
 The builder's memory between cycles is its per-track hulls, the forgetting cuts of memory mode
 (iii) and the hidden marks of mode (ii); the rest of what it holds are pure caches.

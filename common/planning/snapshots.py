@@ -1,4 +1,5 @@
-"""The planning side's state as plain data (services/checkpoint.py): high-level planner, goals, fronts.
+"""The planning side's state as plain data (services/runtime/checkpoint.py): high-level planner, goals,
+fronts.
 
 `HighLevelPlanner.state` and the goals' layouts are written here, beside each other (the strategies'
 ``state`` sits with each strategy, `FrontCache.state` with the front). Everything the

@@ -95,7 +95,7 @@ class MadaStrategy:
                                    v_max_mps=robot.v_max_mps)
         self._high = HighLevelPlanner(plan, high)
 
-    # -- snapshots (services/checkpoint.py): subclasses add their own keys ---------------------
+    # -- snapshots (services/runtime/checkpoint.py): subclasses add their own keys ---------------------
     def state(self) -> dict:
         """The high-level planner's state (the last velocity map, a pure cache, is not kept)."""
         return {"v": STATE_VERSION, "name": self.name, "high": self._high.state()}

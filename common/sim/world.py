@@ -92,7 +92,7 @@ class Simulator:
             self._crowd = Crowd(self._field, **people)
         self._crowd_next: Crowd | None = None  # the people's next step, drawn ahead (prepare_step)
 
-    # -- snapshots (services/checkpoint.py) ----------------------------------
+    # -- snapshots (services/runtime/checkpoint.py) ----------------------------------
     def state(self) -> dict:
         """What moves, as plain data: robot, clock, the RNG's state and the crowd (and its step drawn
         ahead). The grid, the blocked field and the laser tables come from the set-up again."""

@@ -45,11 +45,11 @@ from common.ros_cdr import CdrError, RosTypes
 from services.bridge.config import CMD_VEL_TYPES, POSE_SOURCES, BridgeConfig, load_bridge_toml
 from services.bridge.inputs import RobotInputs
 from services.bridge.rviz import RvizPublisher
-from services.mission_host import MissionHost
-from services.output_files import write_trajectory
 from services.runtime import Node
-from services.service_base import open_service_recording, service_main
-from services.service_config import ServiceConfig
+from services.runtime.mission_host import MissionHost
+from services.runtime.output_files import write_trajectory
+from services.runtime.service_base import open_service_recording, service_main
+from services.runtime.service_config import ServiceConfig
 
 NAME = "bridge"
 MAP_FROM_TOPIC = "topic"  # --map topic (the default): the first OccupancyGrid on the map topic
@@ -128,7 +128,7 @@ def safe_command(now_s: float, *, running: bool, cmd: m.CmdVel | None, cmd_wall_
 
 # --------------------------------------------------------------------------- options
 def configure(p: argparse.ArgumentParser) -> None:
-    from services.mission_options import add_mission_options
+    from services.runtime.mission_options import add_mission_options
 
     add_mission_options(p, config_file=False)  # --config is the bridge's own TOML, below
     p.set_defaults(map=MAP_FROM_TOPIC, config_is_mission=False)  # --map PATH.yaml for a map_server file
@@ -175,7 +175,7 @@ def _load_map_file(spec: str) -> GridMap:
 
 
 def _mission_config(opts: BridgeOptions, map_label: str, start: Pose2D) -> MissionConfig:
-    from services.mission_options import mission_config_from_args
+    from services.runtime.mission_options import mission_config_from_args
 
     ns = argparse.Namespace(**opts.mission_options)
     ns.map, ns.start = map_label, None

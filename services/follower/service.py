@@ -4,7 +4,7 @@ Reads pose, path and obstacle points of step k (and, with the safety layer on, t
 obstacles_k); publishes cmd_vel_k. In lockstep it previews
 the command as soon as pose and points are in (`FollowerStage.preview`, published on cmd_preview
 for the simulator) and sends it when the path of the step leaves it standing. With `--state-dir`
-(lockstep) it logs every step and snapshots its state (services/checkpoint.py) and resumes after a
+(lockstep) it logs every step and snapshots its state (services/runtime/checkpoint.py) and resumes after a
 crash; in real-time mode its state is only the progress along the newest path, which the next
 path resets.
 """
@@ -24,10 +24,10 @@ from common import state_codec as sc
 from common.keys import Keys
 from common.mission.follower_stage import FollowerStage
 from common.mission.setup import MissionSetup
-from services.checkpoint import pack_cache, unpack_cache, unpack_messages
-from services.lockstep import StepJoiner
 from services.runtime import Node, Pacer
-from services.service_base import (
+from services.runtime.checkpoint import pack_cache, unpack_cache, unpack_messages
+from services.runtime.lockstep import StepJoiner
+from services.runtime.service_base import (
     NetworkSetup,
     add_state_options,
     fetch_setup,
@@ -36,8 +36,8 @@ from services.service_base import (
     positive_seconds,
     service_main,
 )
-from services.service_config import ServiceConfig
-from services.step_service import StepService, run_steps
+from services.runtime.service_config import ServiceConfig
+from services.runtime.step_service import StepService, run_steps
 
 NAME = "follower"
 CACHE_STEPS = 8  # commands kept to answer a resent step
@@ -102,7 +102,7 @@ class FollowerState:
         self.step(k, unpack_messages(record, self.RECORD))
 
     def state(self) -> dict:
-        """The snapshot (services/checkpoint.py): the stage's state and the recent commands."""
+        """The snapshot (services/runtime/checkpoint.py): the stage's state and the recent commands."""
         return {"v": _STATE_VERSION, "stage": self.stage.state(), "cache": pack_cache(self.cache, m.encode)}
 
     def restore(self, state: dict) -> None:

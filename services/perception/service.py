@@ -4,7 +4,7 @@ Reads the scan of step k (it carries the robot pose it was taken from); publishe
 obstacle_points_k first (right after detection: the follower's input), then obstacles_k,
 dynamic_areas_k and observed_k. Answers
 `observed_snapshot` queries (the cells seen so far) for a planner that restarts. With
-`--state-dir` it logs every step and snapshots its state (services/checkpoint.py): killed and
+`--state-dir` it logs every step and snapshots its state (services/runtime/checkpoint.py): killed and
 started again, it resumes where it stopped, tracks and dynamic-area history included.
 """
 
@@ -20,10 +20,10 @@ from common import state_codec as sc
 from common.keys import Keys
 from common.mission.perception_stage import PerceptionOutput, PerceptionStage
 from common.mission.setup import MissionSetup
-from services.checkpoint import pack_cache, read_last, unpack_cache, unpack_messages
-from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
-from services.service_base import (
+from services.runtime.checkpoint import pack_cache, read_last, unpack_cache, unpack_messages
+from services.runtime.lockstep import NewestInputs, StepJoiner
+from services.runtime.service_base import (
     add_state_options,
     apply_snapshot,
     fetch_setup,
@@ -31,8 +31,8 @@ from services.service_base import (
     serve_observed,
     service_main,
 )
-from services.service_config import ServiceConfig
-from services.step_service import StepService, run_steps
+from services.runtime.service_config import ServiceConfig
+from services.runtime.step_service import StepService, run_steps
 
 NAME = "perception"
 CACHE_STEPS = 8  # outputs kept to answer a resent step
@@ -70,7 +70,8 @@ class PerceptionState:
         self.step(k, msgs["scan"], msgs.get("restored"))
 
     def state(self) -> dict:
-        """The snapshot (services/checkpoint.py): the stage's state, the recent outputs, the last step."""
+        """The snapshot (services/runtime/checkpoint.py): the stage's state, the recent outputs, the last
+        step."""
         return {"v": _STATE_VERSION, "stage": self.stage.state(),
                 "cache": pack_cache(self.cache, _encode_output),
                 "last": dict(self.last), "restored_cells": self.restored_cells}

@@ -2,7 +2,7 @@
 
 Reads pose, obstacles, dynamic areas and observed cells of step k; publishes goal_k, path_k and
 mission_status_k. Logs the partitions, the graph, the goal, the path and the planning time.
-With `--state-dir` it logs every step and snapshots its state (services/checkpoint.py): killed
+With `--state-dir` it logs every step and snapshots its state (services/runtime/checkpoint.py): killed
 and started again, it resumes where it stopped (tree, goal, branch, counters, path, FMM front).
 """
 
@@ -24,10 +24,10 @@ from common.keys import Keys
 from common.message_rules import check_areas, check_observed
 from common.mission.planner_stage import PlannerOutput, PlannerStage
 from common.mission.setup import MissionSetup
-from services.checkpoint import pack_cache, read_last, unpack_cache, unpack_messages
-from services.lockstep import NewestInputs, StepJoiner
 from services.runtime import Node
-from services.service_base import (
+from services.runtime.checkpoint import pack_cache, read_last, unpack_cache, unpack_messages
+from services.runtime.lockstep import NewestInputs, StepJoiner
+from services.runtime.service_base import (
     add_state_options,
     apply_snapshot,
     fetch_setup,
@@ -36,8 +36,8 @@ from services.service_base import (
     serve_observed,
     service_main,
 )
-from services.service_config import ServiceConfig
-from services.step_service import StepService, run_steps
+from services.runtime.service_config import ServiceConfig
+from services.runtime.step_service import StepService, run_steps
 
 NAME = "planner"
 CACHE_STEPS = 8  # outputs kept to answer a resent step
@@ -107,7 +107,7 @@ class PlannerState:
         self.step(k, msgs, msgs.get("restored"))
 
     def state(self) -> dict:
-        """The snapshot (services/checkpoint.py): the stage's state, the recent outputs, the last step
+        """The snapshot (services/runtime/checkpoint.py): the stage's state, the recent outputs, the last step
         and the figure's trace."""
         return {"v": _STATE_VERSION, "stage": self.stage.state(),
                 "cache": pack_cache(self.cache, _encode_output),

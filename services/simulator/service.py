@@ -6,7 +6,7 @@ answers do not come back within `--resend` seconds is published again (every sta
 repeated step from its cache), so a lost sample never stalls the mission. At the end it writes
 `summary.json` and `trajectory.csv` exactly as `mada mission` does.
 
-With `--state-dir` and `--mission-id` it logs every step's answers (services/checkpoint.py):
+With `--state-dir` and `--mission-id` it logs every step's answers (services/runtime/checkpoint.py):
 killed and started again with the same options, it rebuilds the world (robot, people, their
 random generator, the metrics) and publishes again the step it was waiting on.
 """
@@ -30,7 +30,8 @@ from common.mission.config import MissionConfig
 from common.mission.setup import resolve_config, setup_from_grid
 from common.mission.sim_side import SimulationSide, StepPreview
 from common.mission.summary import build_summary
-from services.checkpoint import (
+from services.runtime import Node, Pacer
+from services.runtime.checkpoint import (
     choose_mission,
     open_store,
     pack_messages,
@@ -39,18 +40,17 @@ from services.checkpoint import (
     unpack_messages,
     write_marker,
 )
-from services.lockstep import StepJoiner
-from services.mission_host import MissionHost
-from services.output_files import check_writable, write_summary, write_trajectory
-from services.runtime import Node, Pacer
-from services.service_base import (
+from services.runtime.lockstep import StepJoiner
+from services.runtime.mission_host import MissionHost
+from services.runtime.output_files import check_writable, write_summary, write_trajectory
+from services.runtime.service_base import (
     add_state_options,
     last_step,
     open_service_recording,
     positive_seconds,
     service_main,
 )
-from services.service_config import ServiceConfig
+from services.runtime.service_config import ServiceConfig
 
 NAME = "simulator"
 PLANNING_SIDE = ("perception", "planner", "follower")
@@ -58,7 +58,7 @@ _STATE_VERSION = 1  # of `SimulatorState.state`
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    from services.mission_options import add_mission_options
+    from services.runtime.mission_options import add_mission_options
 
     add_mission_options(p)
     p.add_argument(
@@ -108,7 +108,7 @@ class SimulatorOptions:
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> SimulatorOptions:
         """The options; the output folder is checked first (before the mission, not after it)."""
-        from services.mission_options import mission_config_from_args
+        from services.runtime.mission_options import mission_config_from_args
 
         check_writable(args.out, "output folder")
         return cls(
@@ -137,7 +137,7 @@ class SimulatorState:
         self.side.advance(cmd, status, preview)
 
     def state(self) -> dict:
-        """The snapshot (services/checkpoint.py): the side's state, the planning times, the start."""
+        """The snapshot (services/runtime/checkpoint.py): the side's state, the planning times, the start."""
         return {"v": _STATE_VERSION, "side": self.side.state(),
                 "planning_ms": [[k, ms] for k, ms in self.planning_ms.items()],
                 "started_unix_s": self.started_unix_s, "started_step": self.started_step}

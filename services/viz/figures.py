@@ -151,10 +151,10 @@ def _figure(grid: GridMap):
 
 
 def _save(fig, path: Path) -> None:
-    from services.output_files import save_figure_atomic
+    from services.runtime.output_files import save_figure_atomic
 
     fig.tight_layout()
     try:
-        save_figure_atomic(fig, path)  # whole or absent (services/output_files.py)
+        save_figure_atomic(fig, path)  # whole or absent (services/runtime/output_files.py)
     finally:
         plt.close(fig)

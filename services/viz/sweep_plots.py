@@ -129,7 +129,7 @@ def sweep_figure(
 
     ``strategy``: the experiment's one strategy when it is not a grid key (its colour for every box).
     """
-    from services.output_files import save_figure_atomic
+    from services.runtime.output_files import save_figure_atomic
 
     fig = build_sweep_figure(groups, title=title, strategy=strategy, metrics=metrics)
     try:

@@ -60,7 +60,7 @@ class FrontCache:
     def clear(self) -> None:
         self.front = None
 
-    # -- snapshots (services/checkpoint.py) -----------------------------------------------------
+    # -- snapshots (services/runtime/checkpoint.py) -----------------------------------------------------
     def state(self) -> dict:
         """The kept front as plain data: its key, window, speed, box, T, valid mask and corridor."""
         f = self.front

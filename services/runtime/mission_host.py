@@ -1,6 +1,6 @@
 """What the owner of a mission serves: the simulator, or the bridge in front of a real robot.
 
-The step services (services/step_service.py) fetch the mission set-up and answer steps; the owner
+The step services (services/runtime/step_service.py) fetch the mission set-up and answer steps; the owner
 makes the set-up and drives the steps, so it is not one of them. It shares this instead:
 
 - the set-up, as queryables (``mission_config``, ``map``): every service asks for it on start;
@@ -18,7 +18,7 @@ from common import messages as m
 from common.grid import GridMap
 from common.mission.config import MissionConfig
 from services.runtime import Node
-from services.service_base import map_msg
+from services.runtime.service_base import map_msg
 
 
 class MissionHost:

@@ -6,11 +6,11 @@ watches their liveliness tokens, waits for the simulator to finish the mission, 
 process (SIGTERM, then SIGKILL after a grace period) and reports any service that died.
 
 With ``--realtime`` the router authenticates every session and applies the robot's ACL
-(services/access.py): per-run credentials in a private temporary folder, removed at the end, one
+(services/commands/access.py): per-run credentials in a private temporary folder, removed at the end, one
 user per service, the services its clients. Lockstep keeps the plain router and loopback peers.
 
 With ``--state-dir DIR`` (or ``MADA_STATE_DIR``) every service keeps its state in
-``DIR/<mission_id>/`` (services/checkpoint.py). With ``--restart N`` (or ``MADA_RESTART=N``) a
+``DIR/<mission_id>/`` (services/runtime/checkpoint.py). With ``--restart N`` (or ``MADA_RESTART=N``) a
 service that dies is started again with the same options, up to N times per service, and
 resumes from that state (by default ``<out>/state``, removed once the mission ended well); it is
 reported by name. Without ``--restart`` a dead service stops a lockstep mission, as before.
@@ -33,12 +33,12 @@ from pathlib import Path
 from common import messages as m
 from common.errors import UserInputError
 from common.keys import Keys
-from services.access import RunAccess
-from services.cpu_latency import ENV, CpuLatencyHold, parse_latency
-from services.mission_cmd import live_viewer, viewer_command
-from services.mission_options import mission_argv
-from services.output_files import OutLock, check_writable
+from services.commands.access import RunAccess
+from services.commands.cpu_latency import ENV, CpuLatencyHold, parse_latency
+from services.commands.mission_cmd import live_viewer, viewer_command
 from services.runtime import Node, free_tcp_port, loopback_endpoint
+from services.runtime.mission_options import mission_argv
+from services.runtime.output_files import OutLock, check_writable
 
 SERVICES = ("perception", "planner", "follower", "simulator")  # the simulator last: it waits for the others
 
@@ -92,7 +92,7 @@ def check_before_start(args: argparse.Namespace) -> None:
     scenario and its map, the people count, the output, recordings and state folders."""
     from common.mission.setup import resolve_config
     from common.sim.people import check_people_fit
-    from services.mission_options import mission_config_from_args
+    from services.runtime.mission_options import mission_config_from_args
 
     check_writable(args.out, "output folder")
     if not args.no_rrd:
@@ -109,7 +109,7 @@ def run_up(args: argparse.Namespace) -> UpResult:
     with OutLock(args.out), CpuLatencyHold(cpu_latency_setting(args)) as hold:
         if hold.error is not None:
             print(f"mada up: CPU idle states not limited ({hold.error}); lockstep steps run slower "
-                  "(services/cpu_latency.py)", file=sys.stderr, flush=True)
+                  "(services/commands/cpu_latency.py)", file=sys.stderr, flush=True)
         return _run_up(args)
 
 
@@ -119,7 +119,7 @@ def _run_up(args: argparse.Namespace) -> UpResult:
     endpoint = loopback_endpoint(port)
     robot = args.robot
     restart_max, state_dir, default_state = restart_settings(args)
-    # how the services join (services/access.py): lockstep peers listening on loopback only; in
+    # how the services join (services/commands/access.py): lockstep peers listening on loopback only; in
     # real time clients of a router with the robot's ACL, each with its own per-run user
     common = ["--robot", robot, "--connect", endpoint, "--recordings", str(args.recordings)]
     if args.no_rrd:
@@ -209,7 +209,7 @@ class _UpProgress:
     """The progress line of `mada up`, from the planner's mission status (simulated time, share)."""
 
     def __init__(self, node: Node, max_time_s: float, mission_id: str) -> None:
-        from services.progress import MissionProgress
+        from services.commands.progress import MissionProgress
 
         self._rx = node.latest(node.keys.mission_status, m.MissionStatus)
         # a line every 10 %, not one redrawn in place: the services write to the same terminal
@@ -245,12 +245,12 @@ def stop_processes(procs, grace_s: float = 10.0) -> None:
 
 
 def run_up_command(args: argparse.Namespace) -> int:
-    from services.mission_cmd import print_summary
+    from services.commands.mission_cmd import print_summary
 
     result = run_up(args)
     if result.summary is not None:
         if not getattr(args, "quiet", False):
-            from services.progress import end_line
+            from services.commands.progress import end_line
 
             print(end_line(result.summary), file=sys.stderr, flush=True)
         print_summary(result.summary, out=args.out)

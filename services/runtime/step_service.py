@@ -2,7 +2,7 @@
 
 A step service answers the simulator's (or the bridge's) steps. `run_steps` owns what they all do:
 
-1. open the state store (``--state-dir``) and resume from it (services/checkpoint.py);
+1. open the state store (``--state-dir``) and resume from it (services/runtime/checkpoint.py);
 2. let the service declare its queryables, publishers and inputs (`StepService.declare`): a
    `StepJoiner` in lockstep (which continues after the resumed step), `NewestInputs` in real time;
 3. watch ``sim_status`` (the end of the mission), announce, open the recording;
@@ -17,7 +17,7 @@ A service supplies only its inputs (`declare`), its step (`step`, on its state o
 ``replay`` the store uses), what it publishes (`publish`) and what it records (`open_log`, `log`);
 the hooks `early` (the follower's preview), `gather` (the planner's real-time merge of observed
 deltas) and `finish` (the planner's figure) are where one of them differs. The simulator drives the
-clock and the bridge talks to a robot: they are no step services (services/mission_host.py).
+clock and the bridge talks to a robot: they are no step services (services/runtime/mission_host.py).
 """
 
 from __future__ import annotations
@@ -28,17 +28,17 @@ from typing import Any
 
 from common import messages as m
 from common.mission.setup import MissionSetup
-from services.checkpoint import open_store, pack_messages, resume, resume_joiner
-from services.lockstep import Joined, NewestInputs, StepJoiner
 from services.runtime import Node
-from services.service_base import (
+from services.runtime.checkpoint import open_store, pack_messages, resume, resume_joiner
+from services.runtime.lockstep import Joined, NewestInputs, StepJoiner
+from services.runtime.service_base import (
     NetworkSetup,
     fetch_snapshot,
     open_service_recording,
     refuse_step,
     stamp_guard,
 )
-from services.service_config import ServiceConfig
+from services.runtime.service_config import ServiceConfig
 
 WAIT_S = 0.25  # how long one wait for a step lasts before the loop looks at stop and the end again
 
@@ -53,7 +53,7 @@ class StepService:
 
     def fresh(self) -> Any:
         """The state before the first step: ``step(k, ...)``, ``replay(k, record)``, ``cache``, and
-        ``state()`` / ``restore(state)`` (its snapshot as plain data, services/checkpoint.py)."""
+        ``state()`` / ``restore(state)`` (its snapshot as plain data, services/runtime/checkpoint.py)."""
         raise NotImplementedError
 
     def declare(self, node: Node, state: Any, *, realtime: bool) -> StepJoiner | NewestInputs:

@@ -2,7 +2,7 @@
 
     mada mission   one mission in one process (writes summary.json, mission.rrd, summary.png)
     mada offline   the offline partition and graph of a map (offline.png, offline.json)
-    mada up        the same mission as separate processes over Zenoh (see services/launcher.py)
+    mada up        the same mission as separate processes over Zenoh (see services/commands/launcher.py)
     mada bench     planning-cycle and whole-mission timings
     mada sweep     an experiment grid of missions: runs.jsonl, results.csv, box plots, report.md
 
@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from common.errors import UserInputError
-from services.mission_options import (
+from services.runtime.mission_options import (
     _non_negative_int,
     _positive_float,
     add_mission_options,
@@ -102,7 +102,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _cpu_latency(text: str) -> int | str:
-    from services.cpu_latency import parse_latency
+    from services.commands.cpu_latency import parse_latency
 
     try:
         value = parse_latency(text)
@@ -210,23 +210,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         if args.command == "mission":
-            from services.mission_cmd import run_mission_command
+            from services.commands.mission_cmd import run_mission_command
 
             return run_mission_command(args)
         if args.command == "up":
-            from services.launcher import run_up_command
+            from services.commands.launcher import run_up_command
 
             return run_up_command(args)
         if args.command == "offline":
-            from services.mission_cmd import run_offline_command
+            from services.commands.mission_cmd import run_offline_command
 
             return run_offline_command(args)
         if args.command == "bench":
-            from services.bench import run_bench_command
+            from services.commands.bench import run_bench_command
 
             return run_bench_command(args)
         if args.command == "sweep":
-            from services.sweep import run_sweep_command
+            from services.commands.sweep import run_sweep_command
 
             return run_sweep_command(args)
     except UserInputError as exc:

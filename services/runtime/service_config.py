@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 from common.errors import ConfigError
-from services.checkpoint import StateConfig
+from services.runtime.checkpoint import StateConfig
 
 O = TypeVar("O")  # noqa: E741 -- the service's own options
 

@@ -10,7 +10,7 @@ mission per job) or on a dask.distributed cluster. Each finished mission is appe
 missions already there: Ctrl-C / SIGTERM stops submitting, kills the local workers and leaves the
 file valid. At the end ``OUT/results.csv`` (one row per mission), ``OUT/plots/*.png`` (box plots
 per varied parameter) and ``OUT/report.md`` (group statistics, the paper's findings beside ours)
-are rewritten from ``runs.jsonl``. A progress line on stderr (`services.progress.RunsProgress`) shows
+are rewritten from ``runs.jsonl``. A progress line on stderr (`services.commands.progress.RunsProgress`) shows
 runs done, failed and remaining, the rate and the ETA (median run time x remaining runs / parallel
 slots); redrawn on a terminal, one line per finished run elsewhere, nothing with ``--quiet``.
 
@@ -42,7 +42,7 @@ from typing import Any, TextIO
 from common.errors import ConfigError
 from common.experiments.grid import Experiment, RunSpec, expand_runs, load_experiment
 from common.experiments.results import format_csv, parse_runs, record_line, render_report, results_rows
-from services.progress import RunsProgress
+from services.commands.progress import RunsProgress
 
 RUNS_FILE = "runs.jsonl"
 DASK_HINT = "the dask executor needs dask.distributed: pip install 'dask[distributed]'"
@@ -379,7 +379,7 @@ def _install_sigterm():
 
 def write_outputs(exp: Experiment, runs: Sequence[RunSpec], out: Path) -> dict[tuple[str, ...], str]:
     """results.csv, plots/*.png and report.md from runs.jsonl; returns grouping -> plot path (relative)."""
-    from services.output_files import write_atomic
+    from services.runtime.output_files import write_atomic
 
     records = parse_runs((out / RUNS_FILE).read_bytes()).records
     write_atomic(out / "results.csv", format_csv(results_rows(runs, records)))

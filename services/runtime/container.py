@@ -1,4 +1,4 @@
-"""`python -m services.container CMD ...`: the entrypoint of the mada image (docker compose).
+"""`python -m services.runtime.container CMD ...`: the entrypoint of the mada image (docker compose).
 
 The container starts as root only to do two things, then runs CMD as the host user:
 
@@ -83,7 +83,7 @@ def child_env(env: Mapping[str, str], who: RunAs) -> dict[str, str]:
 def main(argv: Sequence[str] | None = None) -> int:
     cmd = list(sys.argv[1:] if argv is None else argv)
     if not cmd:
-        sys.stderr.write("mada-container: usage: python -m services.container CMD [ARGS...]\n")
+        sys.stderr.write("mada-container: usage: python -m services.runtime.container CMD [ARGS...]\n")
         return 2
     env = dict(os.environ)
     if os.geteuid() == 0:

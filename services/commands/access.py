@@ -34,7 +34,7 @@ from services.runtime import ZenohConfig, loopback_endpoint
 
 ROBOT_PLACEHOLDER = "@ROBOT@"
 USERS_FILE = "/run/secrets/zenoh_users"  # the template's dictionary file (the compose secret)
-ACL_TEMPLATE = Path(__file__).resolve().parents[1] / "config" / "router-acl.json5"
+ACL_TEMPLATE = Path(__file__).resolve().parents[2] / "config" / "router-acl.json5"
 
 
 def render_acl(robot: str, dictionary_file: Path | None = None, template: Path = ACL_TEMPLATE) -> str:

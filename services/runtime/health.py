@@ -1,4 +1,4 @@
-"""`python -m services.health SERVICE`: exit 0 if SERVICE is alive.
+"""`python -m services.runtime.health SERVICE`: exit 0 if SERVICE is alive.
 
 Two ways, both used as docker compose healthchecks:
 
@@ -55,7 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from common.errors import UserInputError
     from common.keys import Keys
     from services.runtime import Node
-    from services.service_base import ServiceParser, add_service_options, zenoh_config_from_args
+    from services.runtime.service_base import ServiceParser, add_service_options, zenoh_config_from_args
 
     parser = ServiceParser(prog="mada-health", description=__doc__.splitlines()[0])
     add_service_options(parser)

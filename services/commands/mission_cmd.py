@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from common.mission.runner import MissionResult, run_mission
-from services.output_files import check_writable, write_atomic, write_summary, write_trajectory
+from services.runtime.output_files import check_writable, write_atomic, write_summary, write_trajectory
 
 
 def prepare_out_dir(out: Path) -> None:
@@ -20,7 +20,7 @@ def prepare_out_dir(out: Path) -> None:
 
 def write_outputs(result: MissionResult, out: Path) -> None:
     """trajectory.csv, summary.png, then summary.json of a finished mission, each whole or absent
-    (services/output_files.py); the .rrd is written while it runs."""
+    (services/runtime/output_files.py); the .rrd is written while it runs."""
     from services.viz.figures import mission_figure
 
     write_trajectory(result.trajectory, out / "trajectory.csv")
@@ -69,7 +69,7 @@ def live_viewer(args: argparse.Namespace) -> str | None:
 
         import rerun as rr
 
-        from services.mission_options import VIEWER_URL
+        from services.runtime.mission_options import VIEWER_URL
 
         exe = Path(sys.executable).with_name("rerun")
         rr.spawn(port=9876, connect=False, executable_path=str(exe) if exe.exists() else None)
@@ -78,7 +78,7 @@ def live_viewer(args: argparse.Namespace) -> str | None:
 
 
 def run_mission_command(args: argparse.Namespace) -> int:
-    from services.mission_options import mission_config_from_args
+    from services.runtime.mission_options import mission_config_from_args
 
     cfg = mission_config_from_args(args)
     prepare_out_dir(args.out)
@@ -90,7 +90,7 @@ def run_mission_command(args: argparse.Namespace) -> int:
         rrd = None if viewer else args.out / "mission.rrd"
         observers = (RerunMissionObserver(rrd, connect=viewer),)
     if not args.quiet:
-        from services.progress import MissionProgress, ProgressObserver
+        from services.commands.progress import MissionProgress, ProgressObserver
 
         observers += (ProgressObserver(MissionProgress(cfg.max_time_s)),)
     result = run_mission(cfg, observers=observers)

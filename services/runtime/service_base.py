@@ -23,9 +23,9 @@ from common.grid import GridMap
 from common.keys import Keys
 from common.mission.config import MissionConfig
 from common.mission.setup import MissionSetup, setup_from_grid
-from services.checkpoint import StateConfig
 from services.runtime import Node, ZenohConfig, install_signal_handlers
-from services.service_config import ServiceConfig
+from services.runtime.checkpoint import StateConfig
+from services.runtime.service_config import ServiceConfig
 
 EXIT_USAGE = 2
 
@@ -94,7 +94,7 @@ def add_state_options(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=Path(os.environ["MADA_STATE_DIR"]) if os.environ.get("MADA_STATE_DIR") else None,
         help="keep this service's state in DIR/<mission_id>/ (step log + snapshots): a restart resumes "
-        "where it stopped (see services/checkpoint.py)",
+        "where it stopped (see services/runtime/checkpoint.py)",
     )
     p.add_argument(
         "--state-key",
@@ -281,7 +281,7 @@ HEARTBEAT_PERIOD_S = 2.0
 def _start_heartbeat(node: Node, path: str) -> threading.Event | None:
     """With ``MADA_HEARTBEAT=FILE``: a thread writes "<service> <unix time>" to FILE every 2 s while
     the node is announced and connected (``Node.healthy``): the container healthcheck reads the
-    file (``python -m services.health --heartbeat FILE``) instead of opening a zenoh session."""
+    file (``python -m services.runtime.health --heartbeat FILE``) instead of opening a zenoh session."""
     if not path:
         return None
     done = threading.Event()

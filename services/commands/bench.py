@@ -346,9 +346,9 @@ def bench_distributed(map_name: str, people: int, seed: int, seconds: float, *, 
     with tempfile.TemporaryDirectory(prefix="mada-bench-") as tmp:
         out = Path(tmp) / "up"
         argv = [
-            sys.executable, "-m", "services.cli", "up", "--map", map_name, "--obstacles", str(people),
-            "--seed", str(seed), "--max-time", str(seconds), "--no-rrd", "--out", str(out),
-            "--recordings", str(Path(tmp) / "rec"), "--robot", f"bench{os.getpid()}",
+            sys.executable, "-m", "services.commands.cli", "up", "--map", map_name,
+            "--obstacles", str(people), "--seed", str(seed), "--max-time", str(seconds), "--no-rrd",
+            "--out", str(out), "--recordings", str(Path(tmp) / "rec"), "--robot", f"bench{os.getpid()}",
             "--timeout", str(timeout_s),
         ]
         t0 = time.perf_counter()
@@ -402,8 +402,8 @@ def bench_scaling(
 # -- command -----------------------------------------------------------------------------------
 
 def run_bench_command(args: argparse.Namespace) -> int:
-    from services.cpu_latency import CpuLatencyHold
-    from services.progress import RunsProgress, Ticker
+    from services.commands.cpu_latency import CpuLatencyHold
+    from services.commands.progress import RunsProgress, Ticker
 
     # A progress line on a terminal only (stages done, elapsed, what runs now): off a terminal the
     # result line each stage prints on stdout is the progress.
@@ -440,7 +440,7 @@ class _Stages:
 
 
 def _run_bench(args: argparse.Namespace, *, cpu_latency_held: bool, progress=None) -> int:
-    from services.progress import RunsProgress
+    from services.commands.progress import RunsProgress
 
     progress = progress if progress is not None else RunsProgress("bench", 1)
     stage = _Stages(progress)
