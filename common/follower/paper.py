@@ -25,7 +25,7 @@ within the limits.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -48,7 +48,8 @@ class PaperFollowerConfig:
     search_window_m: float = 2.0  # the nearest path point is searched this far ahead of the last one, m
     clearance_saturation_m: float = 1.0  # clearances above this count as full speed (inf = paper), m
     wall_saturation_m: float | None = 0.45  # wall clearance (d_so) read as full speed; None = the above, m
-    speed_law: str = "cosine"  # v's heading factor: "cosine" = cos(dtheta), "alg5" = 1 - |w*|/w_max (line 5)
+    # v's heading factor: "cosine" = cos(dtheta) once the turn fits, "alg5" = 1 - |w*|/w_max (line 5)
+    speed_law: str = field(default="cosine", metadata={"choices": SPEED_LAWS})
     turn_gain: float = 1.0  # w = turn_gain * w_max * dtheta before the limits (Alg. 5 line 2: 1)
 
     def __post_init__(self) -> None:
