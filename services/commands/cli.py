@@ -177,6 +177,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument(
         "--max-runs", type=_non_negative_int, default=None, help="only the first K runs (smoke tests)"
     )
+    p.add_argument(
+        "--reuse", type=Path, action="append", default=None, metavar="DIR",
+        help="take the runs another sweep's folder DIR already holds (the same run id is the same "
+        "mission: e.g. Fig. 22-24's grids from Fig. 18's runs); repeatable",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return parser
 

@@ -240,6 +240,28 @@ def _check_registries(runs: Sequence[RunSpec], source: str) -> None:
             )
 
 
+def _done_elsewhere(todo: Sequence[RunSpec], folders: Sequence[Path]) -> list[dict]:
+    """The records other sweeps' runs.jsonl hold for runs of ``todo`` (status ok, the same run id),
+    with this experiment's grid values and seed and the folder they came from (``reused_from``)."""
+    want = {spec.run_id: spec for spec in todo}
+    out: list[dict] = []
+    for folder in folders:
+        path = Path(folder) / RUNS_FILE
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise ConfigError(f"--reuse {folder}: cannot read {path} ({exc.strerror or exc})") from None
+        for rid, rec in parse_runs(data).records.items():
+            spec = want.pop(rid, None)
+            if spec is None:
+                continue
+            if rec.get("status") != "ok":
+                want[rid] = spec  # failed there: run it here
+                continue
+            out.append({**rec, "params": dict(spec.params), "seed": spec.seed, "reused_from": str(folder)})
+    return out
+
+
 # -- the sweep ------------------------------------------------------------------------------------
 def run_sweep(
     experiment: str | Path | Experiment,
@@ -251,8 +273,12 @@ def run_sweep(
     max_runs: int | None = None,
     stream: TextIO | None = sys.stderr,
     job: Callable[[dict], dict] = execute_run,
+    reuse: Sequence[Path] = (),
 ) -> SweepOutcome:
-    """Run the missions not yet in ``out/runs.jsonl``, then write results.csv, plots and report.md."""
+    """Run the missions not yet in ``out/runs.jsonl``, then write results.csv, plots and report.md.
+
+    ``reuse``: folders of other sweeps; a run whose id (the hash of its resolved mission config and
+    seed: the same mission) one of them holds as done is taken from there, not run again."""
     exp = experiment if isinstance(experiment, Experiment) else load_experiment(experiment)
     if executor not in ("local", "dask"):
         raise ConfigError(f"executor must be local or dask, got {executor!r}")
@@ -278,12 +304,17 @@ def run_sweep(
     state = parse_runs(runs_path.read_bytes() if runs_path.exists() else b"")
     done_ids = state.done_ids()
     todo = [r for r in runs if r.run_id not in done_ids]
+    borrowed = _done_elsewhere(todo, reuse)
+    writer = _RunsWriter(runs_path, state.valid_bytes)
+    for record in borrowed:
+        writer.append(record)
+    taken = {record["run_id"] for record in borrowed}
+    todo = [r for r in todo if r.run_id not in taken]
     track_cluster = client is not None and jobs is None  # else --jobs bounds the runs in flight
     if jobs is None:
         jobs = _dask_slots(client) if client is not None else (os.cpu_count() or 1)
     progress = RunsProgress(f"sweep {exp.name}", len(runs), skipped=len(runs) - len(todo), slots=jobs,
                             stream=stream, redraw_s=1.0)
-    writer = _RunsWriter(runs_path, state.valid_bytes)
     ran = failed = 0
     interrupted = lost = False
     old_term = _install_sigterm()
@@ -428,6 +459,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     outcome = run_sweep(
         args.experiment, out=out, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
         max_runs=args.max_runs, stream=None if getattr(args, "quiet", False) else sys.stderr,
+        reuse=tuple(getattr(args, "reuse", None) or ()),
     )
     if outcome.interrupted:
         sys.stderr.write(f"mada: sweep interrupted; rerun the same command to resume ({out / RUNS_FILE})\n")
