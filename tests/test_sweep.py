@@ -4,9 +4,9 @@ the local and dask executors, interruption."""
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -498,25 +498,27 @@ def test_huge_grids_are_bounded_and_expanded_lazily() -> None:
     assert len(first) == 1 and first[0].seed == 0 and time.monotonic() - t0 < 1.0
 
 
-def _counting_job(spec: dict) -> dict:
-    """`_instant_job` that leaves a file per run it ran (module level: pickled by name)."""
-    marker = Path(os.environ["MADA_TEST_RAN_DIR"]) / spec["run_id"]
+def _counting_job(ran_dir: str, spec: dict) -> dict:
+    """`_instant_job` that leaves a file per run it ran in ``ran_dir`` (module level: pickled by name;
+    the folder is bound with functools.partial, not the environment: a forkserver started by an
+    earlier test would not see it)."""
+    marker = Path(ran_dir) / spec["run_id"]
     marker.write_text("ran")
     return _instant_job(spec)
 
 
-def test_reuse_takes_the_runs_another_sweep_holds_and_runs_only_the_rest(tmp_path: Path, monkeypatch) -> None:
+def test_reuse_takes_the_runs_another_sweep_holds_and_runs_only_the_rest(tmp_path: Path) -> None:
     ran = tmp_path / "ran"
     ran.mkdir()
-    monkeypatch.setenv("MADA_TEST_RAN_DIR", str(ran))
-    first = run_sweep(_exp(TINY), out=tmp_path / "a", jobs=1, stream=None, job=_counting_job)
+    counting = functools.partial(_counting_job, str(ran))
+    first = run_sweep(_exp(TINY), out=tmp_path / "a", jobs=1, stream=None, job=counting)
     assert first.ran == 4
     # another experiment whose grid shares obstacles = 4 (the same missions, the same run ids)
     other = _exp(TINY.split("[[findings]]")[0].replace('name = "tiny"', 'name = "other"')
                  .replace("obstacles = [2, 4]", "obstacles = [4, 6]"))
     for f in ran.iterdir():
         f.unlink()
-    second = run_sweep(other, out=tmp_path / "b", jobs=1, stream=None, job=_counting_job,
+    second = run_sweep(other, out=tmp_path / "b", jobs=1, stream=None, job=counting,
                        reuse=(tmp_path / "a",))
     specs = expand_runs(other)
     fresh = {s.run_id for s in specs if s.params["obstacles"] == 6}
@@ -527,5 +529,5 @@ def test_reuse_takes_the_runs_another_sweep_holds_and_runs_only_the_rest(tmp_pat
     assert len(borrowed) == 2 and all(r["params"] == {"obstacles": 4} for r in borrowed)
     assert (tmp_path / "b" / "results.csv").read_text().count("\n") == 5  # header + 4 rows
     with pytest.raises(ConfigError, match=r"--reuse .*cannot read"):
-        run_sweep(other, out=tmp_path / "c", jobs=1, stream=None, job=_counting_job,
+        run_sweep(other, out=tmp_path / "c", jobs=1, stream=None, job=counting,
                   reuse=(tmp_path / "nowhere",))
