@@ -32,12 +32,16 @@ def _box(occ: np.ndarray, res: float, x0: float, y0: float, x1: float, y1: float
     occ[round(y0 / res) : round(y1 / res), round(x0 / res) : round(x1 / res)] = value
 
 
+def _outer_walls(occ: np.ndarray, res: float, w_m: float, h_m: float, t: float) -> None:
+    for x0, y0, x1, y1 in [(0, 0, w_m, t), (0, h_m - t, w_m, h_m), (0, 0, t, h_m), (w_m - t, 0, w_m, h_m)]:
+        _box(occ, res, x0, y0, x1, y1)
+
+
 def office(res: float = 0.05) -> np.ndarray:
     w_m, h_m = 18.0, 12.0
     occ = np.zeros((int(h_m / res), int(w_m / res)), dtype=bool)
     t = 0.15  # wall thickness
-    for x0, y0, x1, y1 in [(0, 0, w_m, t), (0, h_m - t, w_m, h_m), (0, 0, t, h_m), (w_m - t, 0, w_m, h_m)]:
-        _box(occ, res, x0, y0, x1, y1)
+    _outer_walls(occ, res, w_m, h_m, t)
     _box(occ, res, 0, 5.0, w_m, 5.0 + t)  # corridor walls
     _box(occ, res, 0, 7.0, w_m, 7.0 + t)
     for x in (6.0, 12.0):  # room walls, south and north
@@ -62,8 +66,7 @@ def warehouse(res: float = 0.03) -> np.ndarray:
     w_m, h_m = 16.0, 10.0
     occ = np.zeros((int(h_m / res), int(w_m / res)), dtype=bool)
     t = 0.15
-    for x0, y0, x1, y1 in [(0, 0, w_m, t), (0, h_m - t, w_m, h_m), (0, 0, t, h_m), (w_m - t, 0, w_m, h_m)]:
-        _box(occ, res, x0, y0, x1, y1)
+    _outer_walls(occ, res, w_m, h_m, t)
     for i in range(6):  # shelf rows 0.6 m deep, 1.2 m aisles, a cross aisle in the middle
         y = 1.4 + i * 1.3
         if y + 0.6 > h_m - 1.0:
@@ -79,8 +82,7 @@ def ward(res: float = 0.04) -> np.ndarray:
     w_m, h_m = 30.0, 14.0
     occ = np.zeros((int(h_m / res), int(w_m / res)), dtype=bool)
     t = 0.2
-    for x0, y0, x1, y1 in [(0, 0, w_m, t), (0, h_m - t, w_m, h_m), (0, 0, t, h_m), (w_m - t, 0, w_m, h_m)]:
-        _box(occ, res, x0, y0, x1, y1)
+    _outer_walls(occ, res, w_m, h_m, t)
     _box(occ, res, 0, 4.0, 22.0, 4.0 + t)  # corridor y in (4.2, 6.2) up to x = 22, then a wide end
     _box(occ, res, 0, 6.2, 22.0, 6.2 + t)
     _box(occ, res, 22.0, 0, 22.0 + t, 4.2)
