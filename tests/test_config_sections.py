@@ -234,13 +234,17 @@ def test_section_options_reach_every_service_of_mada_up(tmp_path):
     args = ["--map", "small", "--seed", "3", "--max-time", "8", "--no-rrd", "--quiet"]
     sections = ["--sim.laser-beams", "360", "--paper-follower.min-lookahead-m", "0.6",
                 "--tracking.gate-m", "0.7", "--high-level.relook-s", "5"]
+    from services.commands.cli import main
+
     trajectories = {}
-    for name, argv in {"up": ["up", *args, *sections], "mission": ["mission", *args, *sections],
-                       "default": ["mission", *args]}.items():
-        proc = subprocess.run([sys.executable, "-m", "services.commands.cli", *argv,
-                               "--out", str(tmp_path / name)],
-                              capture_output=True, text=True, timeout=300, cwd=REPO_ROOT)
-        assert proc.returncode == 0, proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "services.commands.cli", "up", *args, *sections,
+                           "--out", str(tmp_path / "up")],
+                          capture_output=True, text=True, timeout=300, cwd=REPO_ROOT)
+    assert proc.returncode == 0, proc.stderr
+    # the in-process missions through the same command line (`mada mission`'s parser and runner)
+    for name, argv in {"mission": ["mission", *args, *sections], "default": ["mission", *args]}.items():
+        assert main([*argv, "--out", str(tmp_path / name)]) == 0
+    for name in ("up", "mission", "default"):
         trajectories[name] = np.loadtxt(tmp_path / name / "trajectory.csv", delimiter=",", skiprows=1)
     assert np.array_equal(trajectories["up"], trajectories["mission"])
     assert not np.array_equal(trajectories["mission"], trajectories["default"])
