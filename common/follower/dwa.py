@@ -31,16 +31,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from common.errors import ConfigError
 from common.follower.base import FOLLOWERS
 from common.follower.wall_distance import wall_distance_m
 from common.geometry import Pose2D, wrap_angle_rad
 from common.robot import RobotConfig
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree  # imported where a tree is built (scipy.spatial: ~0.3 s)
 
 __all__ = ["DwaConfig", "DwaFollower"]
 
@@ -260,6 +262,8 @@ class DwaFollower:
         vv, ww = vv.ravel(), ww.ravel()
         pts, th_end = self.arcs(pose, vv, ww)
         obs = np.asarray(obstacle_points_xy, dtype=np.float64).reshape(-1, 2)
+        from scipy.spatial import cKDTree
+
         tree = cKDTree(obs) if obs.shape[0] else None
         walls, people = self.clearances(pts, tree)  # (N, S) each
         wall_min, people_min = walls.min(axis=1), people.min(axis=1)

@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from common.errors import ConfigError
 from common.follower.base import FOLLOWERS
@@ -140,6 +139,8 @@ class PaperFollower:
         i0 = self._idx + int(np.argmin(np.hypot(*(window - robot_xy).T)))
         self._idx = i0
         obs = np.asarray(obstacle_points_xy, dtype=np.float64).reshape(-1, 2)
+        from scipy.spatial import cKDTree  # here, not at import: scipy.spatial costs ~0.3 s to load
+
         tree = cKDTree(obs) if obs.shape[0] else None
 
         def d_do(idx: slice) -> np.ndarray:

@@ -50,15 +50,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from common.errors import ConfigError
 from common.follower.wall_distance import wall_distance_m
 from common.geometry import Pose2D
 from common.grid import GridMap
 from common.robot import RobotConfig
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree  # imported where a tree is built (scipy.spatial: ~0.3 s)
 
 __all__ = ["SafetyLayer", "SafetyLayerConfig", "TrackedPeople", "predict_people"]
 
@@ -261,6 +264,8 @@ class SafetyLayer:
         obs = np.asarray(obstacle_points_xy, dtype=np.float64).reshape(-1, 2)
         if moving[0].shape[0] == 0 and (float(command[0]) <= 0.0 or self._far_from_statics(pose, obs)):
             return command  # no person near, and braking or turning, or no wall or return in reach
+        from scipy.spatial import cKDTree
+
         tree = cKDTree(obs) if obs.shape[0] else None
         nominal = np.array([[float(command[0]), float(command[1])]])
         if moving[0].shape[0] == 0 and self.rollout(pose, velocity, nominal, tree, static_only=True)[1][0]:

@@ -104,30 +104,52 @@ def parse_on_off(text: Any, where: str) -> bool:
 
 def config_keys(*, with_help: bool = False) -> tuple[ConfigKey, ...]:
     """Every key, the mission's fields first, then each section's in field order; ``with_help``: with
-    the fields' comments as help (reading the sources: ~0.1 s, for the options' --help)."""
+    the fields' comments as help (reading the sources: ~0.1 s; a parser takes them from `FieldHelps`
+    when it formats its --help instead)."""
     sections = dict(SECTIONS)
     bound = bound_keys()
     hints = typing.get_type_hints(MissionConfig)
-    comments = field_comments(MissionConfig) if with_help else {}
     out = []
     for f in dataclasses.fields(MissionConfig):
         if f.name in sections:
             continue
         meta = f.metadata
-        out.append(_key(f.name, None, hints[f.name], f.default, meta.get("help") or comments.get(f.name, ""),
+        out.append(_key(f.name, None, hints[f.name], f.default, "",
                         option=meta.get("option"), choices=meta.get("choices"), metavar=meta.get("metavar"),
                         flag=bool(meta.get("flag")), kind=meta.get("parse")))
     for section, cls in SECTIONS:
         hints = typing.get_type_hints(cls)
-        comments = field_comments(cls) if with_help else {}
         defaults = cls()
         for f in dataclasses.fields(cls):
             key = f"{section}.{f.name}"
             if key in bound:
                 continue
-            out.append(_key(key, section, hints[f.name], getattr(defaults, f.name), comments.get(f.name, ""),
+            out.append(_key(key, section, hints[f.name], getattr(defaults, f.name), "",
                             choices=f.metadata.get("choices")))
+    if with_help:
+        helps = FieldHelps()
+        out = [dataclasses.replace(k, help=helps.text(k)) for k in out]
     return tuple(out)
+
+
+class FieldHelps:
+    """The keys' help texts: a field's ``help`` metadata, else its comment in the class's source,
+    read once per class on the first question (the sources are read only when a --help is shown)."""
+
+    def __init__(self) -> None:
+        self._comments: dict[type, dict[str, str]] = {}
+
+    def text(self, key: ConfigKey) -> str:
+        if key.section is None:
+            cls, name = MissionConfig, key.key
+            meta = next(f for f in dataclasses.fields(MissionConfig) if f.name == name).metadata
+            if meta.get("help"):
+                return meta["help"]
+        else:
+            cls, name = dict(SECTIONS)[key.section], key.key.split(".", 1)[1]
+        if cls not in self._comments:
+            self._comments[cls] = field_comments(cls)
+        return self._comments[cls].get(name, "")
 
 
 def _key(key: str, section: str | None, ftype: Any, default: Any, help_text: str, *,

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from common import state_codec as sc
 from common.errors import ConfigError
@@ -168,6 +167,8 @@ class VelocityEstimator:
         vel = np.zeros_like(xy)
         dt = float(stamp_s) - self._prev_s
         if xy.shape[0] and self._prev_xy.shape[0] and math.isfinite(dt) and dt > 1e-6:
+            from scipy.spatial import cKDTree
+
             d, j = cKDTree(self._prev_xy).query(xy, distance_upper_bound=self._r)
             ok = np.isfinite(d)
             vel[ok] = (xy[ok] - self._prev_xy[j[ok]]) / dt

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import functools
 import tomllib
 from pathlib import Path
 from types import MappingProxyType
@@ -98,13 +99,14 @@ def _add_config_option(p: argparse.ArgumentParser) -> None:
 
 def _add_mission_fields(p: argparse.ArgumentParser) -> None:
     from common.mission.config import SECTIONS
-    from common.mission.config_keys import config_keys
+    from common.mission.config_keys import FieldHelps, config_keys
 
     if p.usage is None:  # the options are many: listed by --help, not in every usage line
         p.usage = "%(prog)s [OPTION ...]"
     groups: dict[str, argparse._ArgumentGroup] = {}
     classes = dict(SECTIONS)
-    for key in config_keys(with_help=True):
+    helps = FieldHelps()  # the help texts are read from the sources only if --help is shown
+    for key in config_keys():
         target: argparse.ArgumentParser | argparse._ArgumentGroup = p
         if key.section is not None:
             if key.section not in groups:
@@ -113,7 +115,7 @@ def _add_mission_fields(p: argparse.ArgumentParser) -> None:
                 groups[key.section] = p.add_argument_group(title, doc[0] if doc and not doc[0].startswith(
                     classes[key.section].__name__ + "(") else None)
             target = groups[key.section]
-        help_text = key.help.replace("%", "%%")
+        help_text = functools.partial(_escaped_help, helps, key)
         if key.flag:
             target.add_argument(key.option, dest=key.dest, action=_GivenTrue, help=help_text)
         elif key.kind == "bool":
@@ -123,6 +125,26 @@ def _add_mission_fields(p: argparse.ArgumentParser) -> None:
             metavar = None if key.choices else key.metavar or _METAVARS[key.kind]
             target.add_argument(key.option, dest=key.dest, action=_Given, type=_option_type(key),
                                 default=key.default, choices=key.choices, metavar=metavar, help=help_text)
+
+
+def _escaped_help(helps, key) -> str:
+    return helps.text(key).replace("%", "%%")
+
+
+class _LazyHelp:
+    """An action whose ``help`` may be a callable, called the first time the help is read (when a
+    --help is formatted; parsing never reads it)."""
+
+    @property
+    def help(self):
+        text = self.__dict__.get("_help")
+        if callable(text):
+            text = self.__dict__["_help"] = text()
+        return text
+
+    @help.setter
+    def help(self, value) -> None:
+        self.__dict__["_help"] = value
 
 
 GIVEN = "mission_options_given"  # the parsed options' set of the mission options' dests on the command line
@@ -136,7 +158,7 @@ def _note_given(namespace: argparse.Namespace, dest: str) -> None:
     given.add(dest)
 
 
-class _Given(argparse._StoreAction):
+class _Given(_LazyHelp, argparse._StoreAction):
     """Stores the value and notes that the option was on the command line (a --config file's value
     then does not replace it)."""
 
@@ -145,7 +167,7 @@ class _Given(argparse._StoreAction):
         _note_given(namespace, self.dest)
 
 
-class _GivenTrue(argparse._StoreTrueAction):
+class _GivenTrue(_LazyHelp, argparse._StoreTrueAction):
     def __call__(self, parser, namespace, values, option_string=None):
         super().__call__(parser, namespace, values, option_string)
         _note_given(namespace, self.dest)
