@@ -26,6 +26,7 @@ $(DEMO_STAMP): $(BIN)/python pyproject.toml constraints.txt
 # first seed, not a chosen one; four processes over Zenoh.
 DEMO_ARGS ?= --map small --seed 0
 demo: $(DEMO_STAMP)
+	@$(BIN)/python -m compileall -q common services >/dev/null
 	$(BIN)/mada up $(DEMO_ARGS) --out out/demo --recordings out/demo/recordings
 	@echo
 	@echo "out/demo/summary.json   the mission's metrics"
@@ -34,7 +35,11 @@ demo: $(DEMO_STAMP)
 	@echo "out/demo/recordings/    the Rerun recordings (one per process, one recording id)"
 	@echo "open them with:  $(BIN)/rerun out/demo/recordings/$$(ls -t out/demo/recordings | head -1)/*.rrd"
 
+# The suite starts some hundred Python processes (the mada commands, the services); with
+# PYTHONDONTWRITEBYTECODE set (as on the CI machines) each would compile every module it imports,
+# so the sources are compiled once here (compileall skips what is up to date; __pycache__ is ignored).
 test: $(STAMP)
+	@$(BIN)/python -m compileall -q common services tools >/dev/null
 	$(BIN)/python -m pytest -q -p no:cacheprovider; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected" >&2; exit 1; fi; exit $$rc
 
 lint: $(STAMP)

@@ -332,6 +332,20 @@ def _fmt_metric(metric: str, value: float | None) -> str:
 
 
 # -- report ---------------------------------------------------------------------------------------
+OUTCOME_MARKS = {"holds": "yes", "fails": "**no**", "n/a": "n/a"}
+
+
+def describe_outcome(c: FindingCheck, out: FindingOutcome) -> str:
+    """The check with our figures: `median monitored_ratio: strategy=mada 85 % (n=80) == ...`."""
+    factor = f"{c.factor:g} × " if c.factor != 1.0 else ""
+    return (
+        f"{c.stat} {c.metric}: {_describe_selector(c.lhs)} {_fmt_metric(c.metric, out.lhs)} "
+        f"(n={out.n_lhs}) {c.op} {factor}{_describe_selector(c.rhs)}"
+        + (f" {_fmt_metric(c.metric, out.rhs)} (n={out.n_rhs})" if isinstance(c.rhs, Mapping) else "")
+        + (f", tolerance {_fmt_metric(c.metric, c.tolerance)}" if c.tolerance else "")
+    )
+
+
 def render_report(
     exp: Experiment,
     runs: Sequence[RunSpec],
@@ -361,17 +375,9 @@ def render_report(
             if finding.check is None:
                 lines.append(f"| {i} | {paper} | not checked | – |")
                 continue
-            c = finding.check
-            out = evaluate_finding(c, exp, runs, records)
-            factor = f"{c.factor:g} × " if c.factor != 1.0 else ""
-            ours = (
-                f"{c.stat} {c.metric}: {_describe_selector(c.lhs)} {_fmt_metric(c.metric, out.lhs)} "
-                f"(n={out.n_lhs}) {c.op} {factor}{_describe_selector(c.rhs)}"
-                + (f" {_fmt_metric(c.metric, out.rhs)} (n={out.n_rhs})" if isinstance(c.rhs, Mapping) else "")
-                + (f", tolerance {_fmt_metric(c.metric, c.tolerance)}" if c.tolerance else "")
-            )
-            mark = {"holds": "yes", "fails": "**no**", "n/a": "n/a"}[out.status]
-            lines.append(f"| {i} | {_cell(paper)} | {_cell(ours)} | {mark} |")
+            out = evaluate_finding(finding.check, exp, runs, records)
+            ours = describe_outcome(finding.check, out)
+            lines.append(f"| {i} | {_cell(paper)} | {_cell(ours)} | {OUTCOME_MARKS[out.status]} |")
         lines.append("")
     for keys in exp.groupings or ((),):
         lines += [f"## By {' / '.join(keys) or 'all runs'}", ""]
