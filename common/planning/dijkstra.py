@@ -21,8 +21,7 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import ndimage, sparse
-from scipy.sparse import csgraph
+from scipy import ndimage
 
 from common.planning.strategies import STRATEGIES, MadaStrategy
 from common.planning.velocity_map import StaticSpeeds, velocity_map
@@ -75,6 +74,9 @@ def dijkstra_distance_m(free: np.ndarray, source_rc, *, resolution_m: float) -> 
         rows.append(idx[ra, ca][ok])
         cols.append(idx[ra + dr, ca + dc][ok])
         wts.append(np.full(int(ok.sum()), resolution_m * (math.sqrt(2.0) if dr and dc else 1.0)))
+    from scipy import sparse  # here, not at the top: the processes that only read configs skip it
+    from scipy.sparse import csgraph
+
     g = sparse.coo_matrix(
         (np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)
     ).tocsr()

@@ -15,14 +15,14 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse.csgraph import dijkstra
 
 from common.cells import nonzero_rc
 from common.planning.goal_geometry import sum_to_root
 from common.planning.tour import open_tour
 
 if TYPE_CHECKING:
+    from scipy import sparse
+
     from common.offline.plan import OfflinePlan
 
 
@@ -112,6 +112,9 @@ class PartitionTree:
 
     def tree(self, root: int, comp_ok: np.ndarray) -> Tree:
         """T_G: Dijkstra over the edges of G_P that the robot's component ``comp_ok`` crosses."""
+        from scipy import sparse  # here, not at the top: the processes that only read configs skip it
+        from scipy.sparse.csgraph import dijkstra
+
         n = self._n
         crossed = comp_ok[self._border_a] & comp_ok[self._border_b]
         codes = np.unique(self._border_code[crossed])
@@ -157,6 +160,8 @@ class PartitionTree:
         between partition points, entered from the robot at its partition or a neighbour of it;
         ``warm`` (a previous tour's partition order) is the start. The root comes first when it has
         cells left."""
+        from scipy.sparse.csgraph import dijkstra
+
         root, graph = tree.root, tree.graph
         stops = np.flatnonzero((reach_count > 0) & (np.arange(self._n) != root))
         nodes = np.concatenate([[root], stops]).astype(np.int64)
