@@ -18,6 +18,7 @@ import io
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -332,7 +333,7 @@ def _fmt_metric(metric: str, value: float | None) -> str:
 
 
 # -- report ---------------------------------------------------------------------------------------
-OUTCOME_MARKS = {"holds": "yes", "fails": "**no**", "n/a": "n/a"}
+OUTCOME_MARKS = MappingProxyType({"holds": "yes", "fails": "**no**", "n/a": "n/a"})
 
 
 def describe_outcome(c: FindingCheck, out: FindingOutcome) -> str:
