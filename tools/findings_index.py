@@ -17,25 +17,25 @@ from pathlib import Path
 
 from common.errors import ConfigError
 from common.experiments.grid import expand_runs, load_experiment
-from common.experiments.results import OUTCOME_MARKS, describe_outcome, evaluate_finding, parse_runs
-
-
-def _cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
+from common.experiments.results import (
+    OUTCOME_MARKS,
+    describe_outcome,
+    evaluate_finding,
+    markdown_cell,
+    parse_runs,
+)
 
 
 def rows_for(toml: Path, folder: Path | None, base: Path) -> list[str]:
     exp = load_experiment(toml)
     runs = expand_runs(exp)
-    records = {}
+    records, where = {}, "not run"
     if folder is not None:
         records = parse_runs((folder / "runs.jsonl").read_bytes()).records
-    ids = {s.run_id for s in runs}
-    done = sum(1 for rid, rec in records.items() if rid in ids and rec.get("status") == "ok")
-    where = "not run"
-    if folder is not None:
         rel = folder.relative_to(base).as_posix()
         where = f"[{rel}]({rel}/report.md)"
+    ids = {s.run_id for s in runs}
+    done = sum(1 for rid, rec in records.items() if rid in ids and rec.get("status") == "ok")
     lines = []
     for finding in exp.findings:
         if folder is None or finding.check is None:
@@ -43,8 +43,9 @@ def rows_for(toml: Path, folder: Path | None, base: Path) -> list[str]:
         else:
             out = evaluate_finding(finding.check, exp, runs, records)
             ours, mark = describe_outcome(finding.check, out), OUTCOME_MARKS[out.status]
-        lines.append(f"| {exp.figure or exp.name} | {_cell(finding.text)} | {_cell(ours)} | {mark} | "
-                     f"{done} / {len(runs)} | {where} |")
+        cells = (exp.figure or exp.name, markdown_cell(finding.text), markdown_cell(ours), mark,
+                 f"{done} / {len(runs)}", where)
+        lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 

@@ -378,7 +378,8 @@ def render_report(
                 continue
             out = evaluate_finding(finding.check, exp, runs, records)
             ours = describe_outcome(finding.check, out)
-            lines.append(f"| {i} | {_cell(paper)} | {_cell(ours)} | {OUTCOME_MARKS[out.status]} |")
+            mark = OUTCOME_MARKS[out.status]
+            lines.append(f"| {i} | {markdown_cell(paper)} | {markdown_cell(ours)} | {mark} |")
         lines.append("")
     for keys in exp.groupings or ((),):
         lines += [f"## By {' / '.join(keys) or 'all runs'}", ""]
@@ -410,7 +411,7 @@ def _collision_table(runs: Sequence[RunSpec], records: Mapping[str, dict]) -> li
         if rec is None or rec.get("status") != "ok" or s.get("collision_with") != "person":
             continue
         params = ", ".join(f"{k}={v}" for k, v in spec.params.items())
-        rows.append(f"| {_cell(params)} | {spec.seed} | {s.get('mission_time_s')} | "
+        rows.append(f"| {markdown_cell(params)} | {spec.seed} | {s.get('mission_time_s')} | "
                     f"{s.get('collision_robot_speed_mps')} | {s.get('collision_person_speed_mps')} | "
                     f"{s.get('collision_person_share')} | {s.get('collision_mover')} |")
     if not rows:
@@ -441,5 +442,6 @@ def _group_table(groups: Sequence[GroupValues], metrics: Sequence[str] = PLOT_ME
     return lines
 
 
-def _cell(text: str) -> str:
+def markdown_cell(text: str) -> str:
+    """A table cell: pipes escaped, one line."""
     return text.replace("|", "\\|").replace("\n", " ")
