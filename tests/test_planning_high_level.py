@@ -216,11 +216,31 @@ def open_room(h=20, w=30):
     return make_plan(free, np.zeros((h, w), int), [(h // 2, w // 2)])
 
 
+# the stopping disc of a standpoint at 0.1 m cells: StandpointConfig.stop_radius_m = 0.25 m is 2.5
+# cells, the 8 compass points rounded to whole cells
+STOP_RIM = [(0, 2), (2, 2), (2, 0), (2, -2), (0, -2), (-2, -2), (-2, 0), (-2, 2)]
+
+
+def disc_within(plan, rr, cc, grp, r_cells):
+    """bool [N, G]: in an open room, does C-space cell (rr, cc) see group cell g from its whole
+    stopping disc -- is g within ``r_cells`` of the cell and of each C-space cell of the rim."""
+    h, w = plan.cspace_free.shape
+    out = np.hypot(rr[:, None] - grp[:, 0], cc[:, None] - grp[:, 1]) <= r_cells
+    for dr, dc in STOP_RIM:
+        r2, c2 = rr + dr, cc + dc
+        inside = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
+        stop = np.zeros(rr.shape, bool)
+        stop[inside] = plan.cspace_free[r2[inside], c2[inside]]
+        out &= (np.hypot(r2[:, None] - grp[:, 0], c2[:, None] - grp[:, 1]) <= r_cells) | ~stop[:, None]
+    return out
+
+
 def expected_standpoint(plan, grp, robot, r_v_cells):
-    """In a room where nothing occludes, a C-space cell sees a cell within r_v: the standpoint is the
-    cell of minimum D_r among those that see at least half as many group cells as the best one."""
+    """In a room where nothing occludes, a C-space cell sees a cell within r_v of it and of each
+    C-space cell of its stopping disc: the standpoint is the cell of minimum D_r among those that see
+    at least half as many group cells as the best one."""
     rr, cc = np.nonzero(plan.cspace_free)
-    sees = (np.hypot(rr[:, None] - grp[:, 0], cc[:, None] - grp[:, 1]) <= r_v_cells).sum(axis=1)
+    sees = disc_within(plan, rr, cc, grp, r_v_cells).sum(axis=1)
     ok = 2 * sees >= sees.max()
     dr = full_dr(plan, speed_of(plan), robot)
     best = np.argmin(np.where(ok, dr[rr, cc], np.inf))
@@ -375,12 +395,19 @@ def test_a_sliver_behind_a_wall_gets_a_standpoint_that_sees_it():
     remaining[8:10, 2:8] = True  # the far left end of the slot
     near = tuple(int(v) for v in plan.nearest_cspace_rc[8, 4])
     assert near[0] > 10 or near[0] < 7  # the old standpoint: across a wall
-    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=3.5))
+    exact = StandpointConfig(stop_radius_m=0.0)  # the view of the standpoint cell alone
+    hl = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=3.5), exact)
     dec = hl.plan_goal(robot_xy=xy_of(plan, (20, 5)), remaining=remaining, speed=speed_of(plan), now_s=0.0)
     assert dec.reason == "new" and dec.goal_kind == "group"
     assert dec.goal_rc != near
     r, c = dec.goal_rc
     assert 7 < r < 10 and c >= 30  # at the slot's open end, in line with the cells
+    # a robot stopping 0.2 m off that line (within the follower's tolerance) sees none of the slot:
+    # with the stopping disc, no pose sees the cells and they are given up, not driven to
+    disc = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=3.5))
+    dec = disc.plan_goal(robot_xy=xy_of(plan, (20, 5)), remaining=remaining, speed=speed_of(plan), now_s=0.0)
+    assert dec.reason == "complete" and dec.goal_rc is None
+    assert disc.discarded_cells["unobservable"] == 12
 
 
 def test_first_partition_with_reachable_remaining_is_selected():
@@ -483,10 +510,11 @@ def test_a_nearer_pose_stands_in_for_x_p():
     far = HighLevelPlanner(plan, HighLevelConfig(visibility_range_m=d_max + 0.01),
                            StandpointConfig(standpoint_range_m=2.0))
     d_far = far.plan_goal(robot_xy=xy_of(plan, (10, 37)), remaining=remaining, speed=sp, now_s=0.0)
-    # from the far side: the cell of minimum D_r among x_p and the cells within 2 m of all 9 cells
+    # from the far side: the cell of minimum D_r among x_p and the cells whose stopping discs are
+    # within 2 m of all 9 cells
     grp = np.argwhere(remaining)
     rr, cc = np.nonzero(plan.cspace_free)
-    sees_all = (np.hypot(rr[:, None] - grp[:, 0], cc[:, None] - grp[:, 1]) <= 20.0).all(axis=1)
+    sees_all = disc_within(plan, rr, cc, grp, 20.0).all(axis=1)
     sees_all |= (rr == 10) & (cc == 20)
     dr = full_dr(plan, sp, (10, 37))
     best = int(np.argmin(np.where(sees_all, dr[rr, cc], np.inf)))

@@ -28,6 +28,36 @@ def test_a_wall_hides_what_lies_straight_behind_it_and_range_limits_the_rest():
     np.testing.assert_array_equal(near.seen_from((20, 20), cells), [False, True, False, True])
 
 
+def gap_beside_a_box(res=0.05):
+    """A 3 x 3 m room; a box fills the lower right but for a 0.15 m gap between it and the east
+    wall: the gap is seen down its length from in line with it, and from nowhere 0.25 m aside."""
+    free = np.zeros((60, 60), bool)
+    free[1:-1, 1:-1] = True
+    free[1:41, 40:56] = False  # the box; the gap is columns 56-58, rows 1-40
+    return GridMap("t", free=free, occupied=~free, resolution_m=res), free
+
+
+def test_a_view_lost_within_the_stopping_disc_is_not_a_view():
+    grid, free = gap_beside_a_box()
+    gap = np.array([[5, 57], [10, 57], [20, 57]])
+    exact = Viewsheds(grid, visibility_range_m=5.0, cfg=StandpointConfig(stop_radius_m=0.0), cspace=free)
+    disc = Viewsheds(grid, visibility_range_m=5.0, cfg=StandpointConfig(), cspace=free)
+    in_line = (50, 57)  # above the gap's mouth
+    assert exact.seen_from(in_line, gap).all()
+    # 0.25 m west of it (5 cells) the box hides the gap; the disc's view is what every stop sees
+    assert not exact.seen_from((50, 52), gap).any()
+    assert not disc.seen_from(in_line, gap).any()
+    # the same answer from the group's side (the sweeps cast from the gap's cells)
+    assert exact.seers(gap, np.array([in_line]))[0] == 3
+    assert disc.seers(gap, np.array([in_line]))[0] == 0
+    # where nothing occludes within the disc, the disc sees what the cell sees
+    open_cells = np.array([[50, 20], [45, 10], [55, 30]])
+    np.testing.assert_array_equal(disc.seen_from((50, 25), open_cells), exact.seen_from((50, 25), open_cells))
+    assert disc.seers(open_cells, np.array([[50, 25]]))[0] == 3
+    # without a C-space mask the disc is not known: the cell's own view
+    assert Viewsheds(grid, visibility_range_m=5.0, cfg=StandpointConfig()).seen_from(in_line, gap).all()
+
+
 def test_seers_count_the_samples_each_candidate_sees():
     grid = walled()
     views = Viewsheds(grid, visibility_range_m=5.0, cfg=StandpointConfig(samples=4))
@@ -60,7 +90,11 @@ def test_tried_disc_known_answer():
 
 
 @pytest.mark.parametrize(
-    "kw", [dict(standpoint_range_m=0.0), dict(tried_radius_m=-1), dict(beams=0), dict(samples=True)]
+    "kw",
+    [
+        dict(standpoint_range_m=0.0), dict(tried_radius_m=-1), dict(beams=0), dict(samples=True),
+        dict(stop_radius_m=-0.1), dict(stop_radius_m=float("nan")), dict(stop_radius_m=True),
+    ],
 )
 def test_config_rejects_bad_values(kw):
     with pytest.raises(ConfigError):

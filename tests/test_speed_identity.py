@@ -5,7 +5,8 @@
   meant to move the robot (issue 16: standpoints that see their cells, eq. (5) at x_p, the
   noise threshold in m^2; then the tour over the partitions, deciding when a goal is due, the wall
   clearance saturation; issue 19: the safety layer on by default; issue 16 again: the follower's
-  cosine speed law and the 0.45 m wall saturation). Any other change that moves
+  cosine speed law and the 0.45 m wall saturation; issue 16 once more: a standpoint sees
+  from its whole stopping disc). Any other change that moves
   the robot by one bit fails here. The
   trajectory is float64 (t, x, y, yaw); another CPU or numpy build may round a transcendental
   function differently, so the bit-exact hash is checked on x86-64 (where the pins were made and
@@ -47,18 +48,18 @@ from common.planning.fmm.window import start_cut_off as _start_cut_off
 PINNED = {
     "small_seed0_60s": (
         dict(map="small", obstacles=25, seed=0, max_time_s=60.0),
-        dict(monitored_ratio=0.347762, path_length_m=26.263, steps=600, end_reason="timeout"),
-        "10ddb76a85b458518d68928e12aba369e034a7685e881439ec09055f03370e31",
+        dict(monitored_ratio=0.346264, path_length_m=26.6698, steps=600, end_reason="timeout"),
+        "1e323265c3a71b31c9a42f2b5811f120b5e9af020cd445f7abe47dca831b1664",
     ),
     "small_seed1_60s": (
         dict(map="small", obstacles=25, seed=1, max_time_s=60.0),
-        dict(monitored_ratio=0.273809, path_length_m=25.4184, steps=600, end_reason="timeout"),
-        "caa9cea766976584231541c59c03f650cf365b111b2412e93c81162e2503b277",
+        dict(monitored_ratio=0.348288, path_length_m=25.5069, steps=600, end_reason="timeout"),
+        "798be2a15a2dfe912e01a324f6777d718ea7960a05b5cee1fd040f31ae9466e3",
     ),
     "large_seed1_40s": (  # the exact planner: the corridor is the one approximation (test below)
         dict(map="large", seed=1, max_time_s=40.0),
-        dict(monitored_ratio=0.201907, path_length_m=16.8257, steps=400, end_reason="timeout"),
-        "231f261f6916bd077e8bcc61228be2b09100e2de6a7eaf201b90832c4d9e291f",
+        dict(monitored_ratio=0.20649, path_length_m=18.5355, steps=400, end_reason="timeout"),
+        "0923dceb4b6cf5d96d8f9d0269117841b02b83b2a4cd53d6a8f62856971504f6",
     ),
 }
 

@@ -85,7 +85,7 @@ class HighLevelPlanner:
         xp_flat = self._points_rc[:, 0] * w + self._points_rc[:, 1]
         self._xp_goal_flat = self._near_flat[xp_flat] if self._n else np.zeros(0, np.int64)
         sp = StandpointConfig() if standpoints is None else standpoints
-        self._views = Viewsheds(grid, visibility_range_m=cfg.visibility_range_m, cfg=sp)
+        self._views = Viewsheds(grid, visibility_range_m=cfg.visibility_range_m, cfg=sp, cspace=self._cspace)
         self._tried = TriedStandpoints(self._shape, resolution_m=self._res, radius_m=sp.tried_radius_m)
         self._lookouts = TriedStandpoints(self._shape, resolution_m=self._res, radius_m=sp.tried_radius_m)
         self._looked: set[int] = set()  # dense areas watched from a lookout since the last progress

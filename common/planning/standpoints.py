@@ -16,6 +16,13 @@ A standpoint is searched within ``standpoint_range_m`` of the group (capped at r
 for a room, near enough that the robot's 720 beams land a cell apart (at 0.05 m cells that is
 5.7 m), so that a cell in line of sight is not lost between two beams.
 
+The robot does not stop on a standpoint: it stops where its follower's goal tolerance puts it, up to
+``stop_radius_m`` short, on the side it comes from. A view that holds only at the exact cell (up a
+0.2 m gap beside a box) is lost 0.25 m away, and the robot drives there for nothing. So a standpoint
+sees a cell when the cell is seen from the standpoint **and** from each C-space cell of the stopping
+disc around it (the centre and 8 points on its rim): the view the robot has wherever it stops.
+``stop_radius_m = 0`` is the exact cell's view.
+
 ``TriedStandpoints`` is the "not tried" of Alg. 2, one rule for every strategy: a visited
 standpoint rules out every C-space cell within ``tried_radius_m`` of it (a disc), since a robot
 arriving within the goal tolerance of a standpoint sees from anywhere in that disc.
@@ -23,6 +30,7 @@ arriving within the goal tolerance of a standpoint sees from anywhere in that di
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -37,6 +45,8 @@ from common.scan import LaserScan
 
 __all__ = ["StandpointConfig", "TriedStandpoints", "Viewsheds", "farthest_point_sample"]
 
+_SEERS_MEMO = 256  # answers of `Viewsheds.seers` kept (then the memo starts again), count
+
 
 @dataclass(frozen=True)
 class StandpointConfig:
@@ -44,12 +54,18 @@ class StandpointConfig:
     tried_radius_m: float = 0.5  # a visited standpoint rules out C-space cells this close to it, m
     beams: int = 720  # beams of a synthetic sweep (the robot laser's count), count
     samples: int = 12  # cells of a group that sweeps are cast from (farthest-point spread), count
+    # the robot stops within this of a standpoint (the followers' goal tolerance): a standpoint sees
+    # what is seen from all of that disc; 0 = from the standpoint cell only, m
+    stop_radius_m: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("standpoint_range_m", "tried_radius_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"standpoints.{name} must be a positive number, got {v!r}")
+        v = self.stop_radius_m
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"standpoints.stop_radius_m must be a non-negative number, got {v!r}")
         for name in ("beams", "samples"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -75,11 +91,18 @@ def farthest_point_sample(cells_rc: np.ndarray, k: int, *, first: int = 0) -> np
 
 
 class Viewsheds:
-    """Perception's visibility (``cast_region``) of synthetic sweeps cast on the static map."""
+    """Perception's visibility (``cast_region``) of synthetic sweeps cast on the static map, from
+    a standpoint's stopping disc (the C-space cells of it; without ``cspace``, the cell alone)."""
 
-    def __init__(self, grid: GridMap, *, visibility_range_m: float, cfg: StandpointConfig) -> None:
+    def __init__(
+        self, grid: GridMap, *, visibility_range_m: float, cfg: StandpointConfig,
+        cspace: np.ndarray | None = None,
+    ) -> None:
         self._grid = grid
+        self._cspace = None if cspace is None else np.asarray(cspace, dtype=bool)
+        self._offsets = _disc_rim_offsets(cfg.stop_radius_m / grid.resolution_m) if cspace is not None else ()
         self._cfg = cfg
+        self._seers_memo: dict[bytes, np.ndarray] = {}  # the last answers of `seers` (a pure cache)
         self._range_m = float(visibility_range_m)
         self._search_m = min(float(cfg.standpoint_range_m), self._range_m)
         self._caster = StaticCaster(BlockedField.from_grid(grid))
@@ -118,12 +141,34 @@ class Viewsheds:
         )
         return cast_region(scan, Pose2D(float(xy[0]), float(xy[1]), 0.0), grid=grid, range_m=rng)
 
+    def _in_cspace(self, cells_rc: np.ndarray) -> np.ndarray:
+        """bool [N]: which (row, col) cells are C-space cells of the map (False off the map)."""
+        h, w = self._cspace.shape
+        r, c = cells_rc[:, 0], cells_rc[:, 1]
+        ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        out = np.zeros(cells_rc.shape[0], dtype=bool)
+        out[ok] = self._cspace[r[ok], c[ok]]
+        return out
+
+    def _stops(self, rc: tuple[int, int]) -> list[tuple[int, int]]:
+        """The C-space cells of the rim of ``rc``'s stopping disc (not ``rc`` itself)."""
+        if not self._offsets:
+            return []
+        rim = np.asarray(rc, dtype=np.int64) + np.asarray(self._offsets, dtype=np.int64)
+        return [(int(r), int(c)) for r, c in rim[self._in_cspace(rim)]]
+
     def seen_from(self, standpoint_rc: tuple[int, int], cells_rc: np.ndarray) -> np.ndarray:
-        """bool [M]: which cells the sweep from ``standpoint_rc`` sees (within r_v)."""
+        """bool [M]: which cells the sweeps from ``standpoint_rc``'s stopping disc all see (within r_v)."""
         cells = np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2)
         if cells.shape[0] == 0:
             return np.zeros(0, dtype=bool)
-        return self.region(standpoint_rc).contains_cells(cells)
+        rc = (int(standpoint_rc[0]), int(standpoint_rc[1]))
+        seen = self.region(rc).contains_cells(cells)
+        for stop in self._stops(rc):
+            if not seen.any():
+                break
+            seen[seen] = self.region(stop).contains_cells(cells[seen])
+        return seen
 
     def seers(self, group_rc: np.ndarray, candidates_rc: np.ndarray, *, near_rc=None) -> np.ndarray:
         """int [K]: how many of the group's sample cells each candidate sees (0: none), within the
@@ -140,6 +185,20 @@ class Viewsheds:
         first = 0
         if near_rc is not None:
             first = int(np.argmin(((group - np.asarray(near_rc).reshape(1, 2)) ** 2).sum(axis=1)))
+        # the answer depends on the static map, the group, the candidates and the first sample only:
+        # a planner cut off by people asks the same question every step while it waits
+        head = b"%d,%d,%d|" % (group.shape[0], cand.shape[0], first)
+        key = hashlib.blake2b(head + group.tobytes() + cand.tobytes(), digest_size=16).digest()
+        hit = self._seers_memo.get(key)
+        if hit is not None:
+            return hit.copy()
+        out = self._seers(group, cand, first, out)
+        if len(self._seers_memo) >= _SEERS_MEMO:
+            self._seers_memo.clear()
+        self._seers_memo[key] = out.copy()
+        return out
+
+    def _seers(self, group: np.ndarray, cand: np.ndarray, first: int, out: np.ndarray) -> np.ndarray:
         search_cells = self._search_m / self._grid.resolution_m
         for i in farthest_point_sample(group, self._cfg.samples, first=first):
             src = group[i]
@@ -148,8 +207,30 @@ class Viewsheds:
             if near.size == 0:
                 continue
             region = self.region((int(src[0]), int(src[1])), range_m=self._search_m)
-            out[near] += region.contains_cells(cand[near])
+            sees = region.contains_cells(cand[near])
+            if self._offsets and sees.any():  # and from the C-space cells of each one's stopping disc
+                idx = np.flatnonzero(sees)
+                rim = (cand[near[idx]][:, None, :] + np.asarray(self._offsets)[None, :, :]).reshape(-1, 2)
+                stop = self._in_cspace(rim)
+                rim_sees = np.ones(rim.shape[0], dtype=bool)
+                rim_sees[stop] = region.contains_cells(rim[stop])
+                sees[idx] = rim_sees.reshape(idx.size, -1).all(axis=1)
+            out[near] += sees
         return out
+
+
+def _disc_rim_offsets(radius_cells: float) -> tuple[tuple[int, int], ...]:
+    """(drow, dcol) of 8 compass points at ``radius_cells`` (rounded to cells; none below one cell)."""
+    k = float(radius_cells)
+    if round(k) < 1:
+        return ()
+    out = []
+    for i in range(8):
+        a = i * math.pi / 4.0
+        d = (round(k * math.sin(a)), round(k * math.cos(a)))
+        if d != (0, 0) and d not in out:
+            out.append(d)
+    return tuple(out)
 
 
 class TriedStandpoints:
