@@ -99,3 +99,23 @@ def test_tried_disc_known_answer():
 def test_config_rejects_bad_values(kw):
     with pytest.raises(ConfigError):
         StandpointConfig(**kw)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000))
+def test_seers_memo_answers_as_a_fresh_computation(seed):
+    grid, free = gap_beside_a_box()
+    rng = np.random.default_rng(seed)
+    free_rc = np.argwhere(free)
+    group = free_rc[rng.choice(free_rc.shape[0], 6, replace=False)]
+    cand = free_rc[rng.choice(free_rc.shape[0], 40, replace=False)]
+    near = tuple(free_rc[rng.integers(free_rc.shape[0])])
+    views = Viewsheds(grid, visibility_range_m=3.0, cfg=StandpointConfig(samples=3), cspace=free)
+    first = views.seers(group, cand, near_rc=near)
+    first[:] = -1  # the caller owns its answer: the memo keeps its own copy
+    again = views.seers(group, cand, near_rc=near)
+    fresh = Viewsheds(grid, visibility_range_m=3.0, cfg=StandpointConfig(samples=3), cspace=free)
+    np.testing.assert_array_equal(again, fresh.seers(group, cand, near_rc=near))
+    assert (again >= 0).all() and (again <= 3).all()
+    # another candidate set is another question
+    np.testing.assert_array_equal(views.seers(group, cand[:10], near_rc=near), again[:10])
