@@ -100,7 +100,8 @@ class Viewsheds:
     ) -> None:
         self._grid = grid
         self._cspace = None if cspace is None else np.asarray(cspace, dtype=bool)
-        self._offsets = _disc_rim_offsets(cfg.stop_radius_m / grid.resolution_m) if cspace is not None else ()
+        rim = _disc_rim_offsets(cfg.stop_radius_m / grid.resolution_m) if cspace is not None else ()
+        self._offsets = np.asarray(rim, dtype=np.int64).reshape(-1, 2)  # (drow, dcol) of the rim, [K, 2]
         self._cfg = cfg
         self._seers_memo: dict[bytes, np.ndarray] = {}  # the last answers of `seers` (a pure cache)
         self._range_m = float(visibility_range_m)
@@ -152,9 +153,9 @@ class Viewsheds:
 
     def _stops(self, rc: tuple[int, int]) -> list[tuple[int, int]]:
         """The C-space cells of the rim of ``rc``'s stopping disc (not ``rc`` itself)."""
-        if not self._offsets:
+        if self._offsets.shape[0] == 0:
             return []
-        rim = np.asarray(rc, dtype=np.int64) + np.asarray(self._offsets, dtype=np.int64)
+        rim = np.asarray(rc, dtype=np.int64) + self._offsets
         return [(int(r), int(c)) for r, c in rim[self._in_cspace(rim)]]
 
     def seen_from(self, standpoint_rc: tuple[int, int], cells_rc: np.ndarray) -> np.ndarray:
@@ -208,9 +209,9 @@ class Viewsheds:
                 continue
             region = self.region((int(src[0]), int(src[1])), range_m=self._search_m)
             sees = region.contains_cells(cand[near])
-            if self._offsets and sees.any():  # and from the C-space cells of each one's stopping disc
+            if self._offsets.shape[0] and sees.any():  # and from each stopping disc
                 idx = np.flatnonzero(sees)
-                rim = (cand[near[idx]][:, None, :] + np.asarray(self._offsets)[None, :, :]).reshape(-1, 2)
+                rim = (cand[near[idx]][:, None, :] + self._offsets[None, :, :]).reshape(-1, 2)
                 stop = self._in_cspace(rim)
                 rim_sees = np.ones(rim.shape[0], dtype=bool)
                 rim_sees[stop] = region.contains_cells(rim[stop])
