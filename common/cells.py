@@ -10,6 +10,14 @@ from __future__ import annotations
 import numpy as np
 
 
+def read_only(array: np.ndarray) -> np.ndarray:
+    """``array``, no longer writeable: how a module-level numpy constant is made (no module state)."""
+    array.setflags(write=False)
+    return array
+
+
+EIGHT_CONNECTED = read_only(np.ones((3, 3), dtype=bool))  # ndimage.label's structure: 8-neighbours
+
 def nonzero_rc(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(rows, cols) of the true cells of a 2-D mask, row-major, as ``np.nonzero(mask)``."""
     w = mask.shape[1]

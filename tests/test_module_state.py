@@ -3,7 +3,9 @@
 An AST scan of every module: a module-level assignment of a dict, list or set (a display, a
 comprehension or a call of dict/list/set/OrderedDict/defaultdict/deque/Counter), and every `global`
 statement, are offenders. Constants are tuples, frozensets, read-only mappings (MappingProxyType),
-numbers, strings and frozen dataclasses; ``__all__`` is a list by convention. The registries
+numbers, strings, frozen dataclasses and numpy arrays made read-only (`common.cells.read_only`);
+a module-level numpy call (``np.ones(...)``) is a writeable array, an offender. ``__all__`` is a list
+by convention. The registries
 (`common.registry.Registry`) are filled once, while their package is imported, and refuse a name
 twice: declarations, not state.
 """
@@ -25,6 +27,10 @@ def _mutable(value: ast.expr | None) -> bool:
     if isinstance(value, ast.Call):
         f = value.func
         name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
+        if name == "read_only":  # common.cells.read_only: the array is no longer writeable
+            return False
+        if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id in ("np", "numpy"):
+            return True  # a numpy array (np.ones, np.array, ...), writeable
         return name in _MUTABLE_CALLS
     return False
 
@@ -55,7 +61,9 @@ def offenders(source: str, name: str) -> list[str]:
     [("A = {}", 1), ("A: dict[str, int] = dict()", 1), ("A = [x for x in ()]", 1),
      ("from collections import OrderedDict\nA = OrderedDict()", 1), ("def f():\n    global A\n", 1),
      ("A = (1, 2)", 0), ("A = frozenset({1})", 0), ("def f():\n    a = []\n", 0),
-     ("class C:\n    a = {}\n", 0), ("__all__ = ['f']", 0)],
+     ("class C:\n    a = {}\n", 0), ("__all__ = ['f']", 0),
+     ("import numpy as np\nA = np.ones((3, 3), dtype=bool)", 1), ("A = np.array([1, 2])", 1),
+     ("A = read_only(np.ones(3))", 0), ("A = np.pi", 0)],
 )
 def test_the_scanner_sees_each_spelling(source, expected):
     assert len(offenders(source, "probe")) == expected

@@ -38,6 +38,7 @@ import numpy as np
 from scipy import ndimage
 
 from common import state_codec as sc
+from common.cells import EIGHT_CONNECTED
 from common.errors import ConfigError
 from common.offline.plan import partition_of
 from common.planning.fmm.band import BandRun, BandSchedule, Widen, grow_band
@@ -60,7 +61,6 @@ if TYPE_CHECKING:
 
 __all__ = ["GreedyConfig", "GreedyStrategy", "MadpStrategy", "PartitionArea"]
 
-_EIGHT = np.ones((3, 3), dtype=bool)
 
 
 # --------------------------------------------------------------------------- Greedy
@@ -262,7 +262,7 @@ class GreedyStrategy:
         pocket_idx = idx[self._tried[self._near_flat[idx]]]
         pocket = np.zeros(rem_flat.shape, dtype=bool)
         pocket[pocket_idx] = True
-        lab, _ = ndimage.label(pocket.reshape(self._shape), structure=_EIGHT)
+        lab, _ = ndimage.label(pocket.reshape(self._shape), structure=EIGHT_CONNECTED)
         lab = lab.ravel()
         ids = np.unique(lab[seeds_flat])
         ids = ids[ids > 0]

@@ -29,6 +29,7 @@ import numpy as np
 from scipy import ndimage
 
 from common import state_codec as sc
+from common.cells import EIGHT_CONNECTED
 from common.errors import ConfigError, PlanningError
 from common.planning.fmm import FrontCache, plan_path
 from common.planning.goals import GoalDecision
@@ -42,7 +43,6 @@ if TYPE_CHECKING:
 
 __all__ = ["CbdbChoice", "CbdbConfig", "CbdbStrategy", "blockages"]
 
-_EIGHT = np.ones((3, 3), dtype=bool)
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ def blockages(grid, people_xy: np.ndarray, r_block_m: float) -> tuple[np.ndarray
         return np.zeros((h, w), dtype=np.int32), np.zeros(1, dtype=np.int64)
     rows, cols = _disc_cells(grid, people, np.full(people.shape[0], float(r_block_m)))
     mask[rows, cols] = True
-    labels, n = ndimage.label(mask, structure=_EIGHT)
+    labels, n = ndimage.label(mask, structure=EIGHT_CONNECTED)
     rc = grid.cells_from_points(people)
     ok = grid.contains_cells(rc)
     lab = labels[rc[ok, 0], rc[ok, 1]]

@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import ndimage
 
-from common.cells import nonzero_rc
+from common.cells import EIGHT_CONNECTED, nonzero_rc
 from common.messages import DISCARD_REASONS
 from common.planning import snapshots
 from common.planning.goal_geometry import Occluders, source_cell, travel_time_at
@@ -48,7 +48,6 @@ from common.planning.standpoints import StandpointConfig, TriedStandpoints, View
 if TYPE_CHECKING:
     from common.offline.plan import OfflinePlan
 
-_EIGHT = np.ones((3, 3), dtype=bool)
 _EPS_S = 1e-9  # timers compare with this slack: stamps are sums of 0.1 s steps
 _LATTICE_M = 0.1  # spacing of the candidate standpoints tested for a group, metres
 
@@ -356,7 +355,7 @@ class HighLevelPlanner:
         w = self._shape[1]
         box = self._boxes[p]
         sub = rem_flat.reshape(self._shape)[box] & (self._labels[box] == p)
-        glab, n_groups = ndimage.label(sub, structure=_EIGHT)
+        glab, n_groups = ndimage.label(sub, structure=EIGHT_CONNECTED)
         rr, cc = nonzero_rc(sub)
         flat = (rr + box[0].start) * w + (cc + box[1].start)
         gid = glab[rr, cc]
@@ -463,7 +462,7 @@ class HighLevelPlanner:
         """Everything left is cut off from the tree: first the groups some reachable pose sees (through
         a gap narrower than the robot), then a lookout on a dense area that blocks the rest."""
         w = self._shape[1]
-        glab, n_groups = ndimage.label(rem_flat.reshape(self._shape), structure=_EIGHT)
+        glab, n_groups = ndimage.label(rem_flat.reshape(self._shape), structure=EIGHT_CONNECTED)
         if n_groups:
             rr, cc = nonzero_rc(glab > 0)
             gid = glab[rr, cc]

@@ -13,6 +13,7 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from common.cells import EIGHT_CONNECTED
 from common.errors import PlanningError
 from common.grid import GridMap
 from common.planning.fmm.travel_time import travel_time
@@ -71,7 +72,7 @@ def corridor_mask(F: np.ndarray, src: np.ndarray, start_rc: np.ndarray, *, resol
     limit = (1.0 + slack) * best + float(tg[gb]) + float(ts[sb])
     inside = ~np.ma.getmaskarray(tg) & ~np.ma.getmaskarray(ts) & (total <= limit)
     if grow > 0:
-        inside = ndimage.binary_dilation(inside, structure=np.ones((3, 3), dtype=bool), iterations=int(grow))
+        inside = ndimage.binary_dilation(inside, structure=EIGHT_CONNECTED, iterations=int(grow))
     if not inside.any() or np.count_nonzero(inside) > share * flood:
         return None
     return np.repeat(np.repeat(inside, k, axis=0), k, axis=1)[:h, :w]
