@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from common.mission.behaviour import MISSION_BEHAVIOUR
 from services.commands.sweep import run_sweep
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
@@ -39,7 +40,7 @@ def swept(tmp_path_factory) -> Path:
 
 def _old_folder(swept: Path, tmp_path: Path, edit) -> tuple[Path, Path]:
     """A sweep's folder as an earlier code would have written it: other run ids, a config without a
-    key added since (``attentiveness``), passed through ``edit`` (record -> record)."""
+    key added since (``attentiveness``), no mission-behaviour label, passed through ``edit``."""
     shutil.copytree(swept / "now", tmp_path / "now")
     exp = shutil.copy(swept / "two.toml", tmp_path / "two.toml")
     old = tmp_path / "old"
@@ -49,6 +50,7 @@ def _old_folder(swept: Path, tmp_path: Path, edit) -> tuple[Path, Path]:
         rec = json.loads(line)
         rec["run_id"] = f"old{i:013d}"
         rec["config"].pop("attentiveness")
+        rec.pop("behaviour")
         rec["summary"]["mission_id"] = rec["run_id"]
         lines.append(json.dumps(edit(rec)))
     (old / "runs.jsonl").write_text("\n".join(lines) + "\n")
@@ -64,6 +66,7 @@ def test_the_runs_get_this_codes_ids_once_the_missions_are_the_same(swept, tmp_p
     assert [r["run_id"] for r in got] == [r["run_id"] for r in now]
     assert [r["summary"]["mission_id"] for r in got] == [r["run_id"] for r in now]
     assert [r["config"] for r in got] == [r["config"] for r in now]
+    assert all(r["behaviour"] == MISSION_BEHAVIOUR for r in got)  # now this code's missions
     # the sweep on this code then has nothing left to run
     outcome = run_sweep(exp, out=tmp_path / "out", jobs=1, stream=None)
     assert (outcome.ran, outcome.total) == (0, 2)

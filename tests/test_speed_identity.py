@@ -34,6 +34,7 @@ from scipy import ndimage
 
 from common.errors import PlanningError
 from common.grid import GridMap
+from common.mission.behaviour import MISSION_BEHAVIOUR
 from common.mission.config import MissionConfig
 from common.mission.runner import run_mission
 from common.planning.fmm import corridor as fmm_corridor
@@ -43,6 +44,10 @@ from common.planning.fmm.front_cache import Front as _Front
 from common.planning.fmm.front_cache import reuse_bound as _reuse_bound
 from common.planning.fmm.window import exhausted as _exhausted
 from common.planning.fmm.window import start_cut_off as _start_cut_off
+
+# the mission behaviour (common/mission/behaviour.py) these pins were made for: a commit that re-pins
+# on purpose gives both a new value, so that sweeps stop reusing the runs of the behaviour before
+PINNED_FOR = "disc-rim"
 
 # name -> (mission, pinned summary fields, SHA-256 of trajectory.tobytes()), from the original code
 PINNED = {
@@ -66,6 +71,12 @@ PINNED = {
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "pinned_trajectories.json").read_text())
 BIT_EXACT_HERE = platform.machine().lower() in ("x86_64", "amd64")  # where the hashes were made
+
+
+def test_the_pins_are_of_this_codes_mission_behaviour():
+    assert MISSION_BEHAVIOUR == PINNED_FOR, (
+        "re-pinned missions need a new common.mission.behaviour.MISSION_BEHAVIOUR (and PINNED_FOR)"
+    )
 
 
 @pytest.mark.parametrize("name", sorted(PINNED))

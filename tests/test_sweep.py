@@ -29,6 +29,7 @@ from common.experiments.results import (
     render_report,
     results_rows,
 )
+from common.mission.behaviour import MISSION_BEHAVIOUR
 from services.commands.progress import RunsProgress, format_runs_progress
 from services.commands.sweep import run_sweep
 
@@ -376,7 +377,8 @@ def test_runs_progress_one_line_per_run_off_a_terminal_and_redrawn_on_one() -> N
 
 def _instant_job(spec: dict) -> dict:
     """A stand-in for `execute_run` (module level: the local pool pickles it by name)."""
-    return {**spec, "status": "ok", "summary": {"end_reason": "timeout"}, "duration_s": 0.5}
+    return {**spec, "status": "ok", "summary": {"end_reason": "timeout"}, "duration_s": 0.5,
+            "behaviour": MISSION_BEHAVIOUR}
 
 
 def test_sweep_progress_off_a_terminal_names_each_run(tmp_path: Path) -> None:
@@ -424,6 +426,7 @@ def test_tiny_sweep_writes_everything_and_resumes(tmp_path: Path) -> None:
     recs = [json.loads(x) for x in lines]
     assert len(recs) == 4 and all(r["status"] == "ok" for r in recs)
     assert all(r["summary"]["mission_id"] == r["run_id"] for r in recs)
+    assert all(r["behaviour"] == MISSION_BEHAVIOUR for r in recs)  # which code's missions these are
     assert sorted(r["summary"]["obstacles"] for r in recs) == [2, 2, 4, 4]
     rows = list(csv.DictReader((out / "results.csv").read_text().splitlines()))
     assert len(rows) == 4 and {"planning_ms.p50", "planning_ms.p95", "grid.obstacles"} <= set(rows[0])
@@ -531,3 +534,37 @@ def test_reuse_takes_the_runs_another_sweep_holds_and_runs_only_the_rest(tmp_pat
     with pytest.raises(ConfigError, match=r"--reuse .*cannot read"):
         run_sweep(other, out=tmp_path / "c", jobs=1, stream=None, job=counting,
                   reuse=(tmp_path / "nowhere",))
+
+
+def _relabel(path: Path, label: str | None) -> None:
+    """Rewrite a runs.jsonl as if another code (``label``; None: before labels) had made its runs."""
+    recs = [json.loads(x) for x in path.read_bytes().splitlines()]
+    for r in recs:
+        r.pop("behaviour", None)
+        if label is not None:
+            r["behaviour"] = label
+    path.write_text("".join(json.dumps(r) + "\n" for r in recs))
+
+
+@pytest.mark.parametrize("label", ["tour-v1", None])
+def test_runs_of_other_missions_are_neither_reused_nor_resumed(tmp_path: Path, label) -> None:
+    ran = tmp_path / "ran"
+    ran.mkdir()
+    counting = functools.partial(_counting_job, str(ran))
+    run_sweep(_exp(TINY), out=tmp_path / "a", jobs=1, stream=None, job=counting)
+    _relabel(tmp_path / "a" / "runs.jsonl", label)  # the same configs, another code's missions
+    for f in ran.iterdir():
+        f.unlink()
+    log = _Stream(tty=False)
+    second = run_sweep(_exp(TINY), out=tmp_path / "b", jobs=1, stream=log, job=counting,
+                       reuse=(tmp_path / "a",))
+    assert second.ran == 4 and len(list(ran.iterdir())) == 4  # every mission ran again
+    said = "4 with no label" if label is None else "4 'tour-v1'"
+    assert f"--reuse left out {said} run(s) of other missions" in log.getvalue()
+    records = parse_runs((tmp_path / "b" / "runs.jsonl").read_bytes()).records
+    assert all(r["behaviour"] == MISSION_BEHAVIOUR and "reused_from" not in r for r in records.values())
+    # a rerun into the old folder would add this code's missions to another code's: refused, unchanged
+    before = (tmp_path / "a" / "runs.jsonl").read_bytes()
+    with pytest.raises(ConfigError, match=r"holds runs of other missions than this code.s .*new --out"):
+        run_sweep(_exp(TINY), out=tmp_path / "a", jobs=1, stream=None, job=counting)
+    assert (tmp_path / "a" / "runs.jsonl").read_bytes() == before

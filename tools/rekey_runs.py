@@ -8,8 +8,10 @@ tests/test_speed_identity.py say whether they did). This tool matches each run o
 this code) to the old record of the same grid point and seed in OLD/runs.jsonl, checks that every
 key the old config had has the same value now, re-runs ``--verify K`` of them (spread over the grid)
 on this code and requires the same summary (all but wall-clock fields), and only then writes
-OUT/runs.jsonl with this code's ids, configs and mission ids; `mada sweep EXPERIMENT --out OUT`
-then makes the report and runs whatever is missing.
+OUT/runs.jsonl with this code's ids, configs, mission ids and mission-behaviour label
+(`common.mission.behaviour`); `mada sweep EXPERIMENT --out OUT` then makes the report and runs
+whatever is missing. Runs made before the labels existed, or by a code whose label differs, are
+carried into this code the same way: the re-runs are what shows that the missions did not change.
 
     .venv/bin/python tools/rekey_runs.py experiments/x.toml OLD_DIR OUT_DIR --verify 3
 """
@@ -23,6 +25,7 @@ from pathlib import Path
 
 from common.experiments import expand_runs, load_experiment
 from common.experiments.results import parse_runs
+from common.mission.behaviour import MISSION_BEHAVIOUR
 from common.mission.config import MissionConfig
 from common.mission.runner import run_mission
 
@@ -96,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     with open(args.out / "runs.jsonl", "w") as f:
         for spec, rec in matched:
-            new = dict(rec, run_id=spec.run_id, config=dict(spec.config),
+            new = dict(rec, run_id=spec.run_id, config=dict(spec.config), behaviour=MISSION_BEHAVIOUR,
                        summary=dict(rec["summary"], mission_id=spec.run_id))
             f.write(json.dumps(new, separators=(",", ":")) + "\n")
     print(f"wrote {len(matched)} runs to {args.out / 'runs.jsonl'} (of {len(old)} in {args.old})")

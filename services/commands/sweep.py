@@ -42,6 +42,7 @@ from typing import Any, TextIO
 from common.errors import ConfigError
 from common.experiments.grid import Experiment, RunSpec, expand_runs, load_experiment
 from common.experiments.results import format_csv, parse_runs, record_line, render_report, results_rows
+from common.mission.behaviour import MISSION_BEHAVIOUR
 from services.commands.progress import RunsProgress
 
 RUNS_FILE = "runs.jsonl"
@@ -57,7 +58,8 @@ def execute_run(spec: dict) -> dict:
     """
     t0 = time.perf_counter()
     record: dict[str, Any] = {"run_id": spec["run_id"], "status": "ok", "seed": spec["seed"],
-                              "params": spec["params"], "config": spec["config"]}
+                              "params": spec["params"], "config": spec["config"],
+                              "behaviour": MISSION_BEHAVIOUR}
     expected = spec.get("code")
     if expected is not None and (mine := code_fingerprint()) != expected:
         record["status"] = "failed"
@@ -240,11 +242,33 @@ def _check_registries(runs: Sequence[RunSpec], source: str) -> None:
             )
 
 
-def _done_elsewhere(todo: Sequence[RunSpec], folders: Sequence[Path]) -> list[dict]:
-    """The records other sweeps' runs.jsonl hold for runs of ``todo`` (status ok, the same run id),
-    with this experiment's grid values and seed and the folder they came from (``reused_from``)."""
+def behaviour_of(record: dict) -> str:
+    """A run record's mission-behaviour label (`common.mission.behaviour`); "no label" before labels."""
+    label = record.get("behaviour")
+    return label if isinstance(label, str) else "no label"
+
+
+def _other_behaviour(records: dict[str, dict]) -> dict[str, int]:
+    """label -> how many finished runs (status ok) of ``records`` another code's missions made."""
+    out: dict[str, int] = {}
+    for rec in records.values():
+        if rec.get("status") == "ok" and rec.get("behaviour") != MISSION_BEHAVIOUR:
+            out[behaviour_of(rec)] = out.get(behaviour_of(rec), 0) + 1
+    return out
+
+
+def _labels(counts: dict[str, int]) -> str:
+    return ", ".join(f"{n} {label!r}" if label != "no label" else f"{n} with no label"
+                     for label, n in sorted(counts.items()))
+
+
+def _done_elsewhere(todo: Sequence[RunSpec], folders: Sequence[Path]) -> tuple[list[dict], dict[str, int]]:
+    """The records other sweeps' runs.jsonl hold for runs of ``todo`` (status ok, the same run id,
+    this code's mission behaviour), with this experiment's grid values and seed and the folder they
+    came from (``reused_from``); and label -> how many were left out for another behaviour."""
     want = {spec.run_id: spec for spec in todo}
     out: list[dict] = []
+    left: dict[str, int] = {}
     for folder in folders:
         path = Path(folder) / RUNS_FILE
         try:
@@ -258,8 +282,12 @@ def _done_elsewhere(todo: Sequence[RunSpec], folders: Sequence[Path]) -> list[di
             if rec.get("status") != "ok":
                 want[rid] = spec  # failed there: run it here
                 continue
+            if rec.get("behaviour") != MISSION_BEHAVIOUR:  # the same config, another code's mission
+                want[rid] = spec
+                left[behaviour_of(rec)] = left.get(behaviour_of(rec), 0) + 1
+                continue
             out.append({**rec, "params": dict(spec.params), "seed": spec.seed, "reused_from": str(folder)})
-    return out
+    return out, left
 
 
 # -- the sweep ------------------------------------------------------------------------------------
@@ -302,9 +330,22 @@ def run_sweep(
         raise
     runs_path = out / RUNS_FILE
     state = parse_runs(runs_path.read_bytes() if runs_path.exists() else b"")
+    other = _other_behaviour(state.records)
+    if other:
+        if client is not None:
+            client.close()
+        _restore_levels(levels)
+        raise ConfigError(
+            f"{runs_path} holds runs of other missions than this code's ({_labels(other)}; this code "
+            f"flies {MISSION_BEHAVIOUR!r}, common/mission/behaviour.py): give a new --out; "
+            f"tools/rekey_runs.py carries runs over once re-runs show the missions are the same"
+        )
     done_ids = state.done_ids()
     todo = [r for r in runs if r.run_id not in done_ids]
-    borrowed = _done_elsewhere(todo, reuse)
+    borrowed, left_out = _done_elsewhere(todo, reuse)
+    if left_out and stream is not None:
+        stream.write(f"sweep {exp.name}: --reuse left out {_labels(left_out)} run(s) of other missions "
+                     f"(this code flies {MISSION_BEHAVIOUR!r}); they run here\n")
     writer = _RunsWriter(runs_path, state.valid_bytes)
     for record in borrowed:
         writer.append(record)
