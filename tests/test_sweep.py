@@ -560,7 +560,7 @@ def test_runs_of_other_missions_are_neither_reused_nor_resumed(tmp_path: Path, l
                        reuse=(tmp_path / "a",))
     assert second.ran == 4 and len(list(ran.iterdir())) == 4  # every mission ran again
     said = "4 with no label" if label is None else "4 'tour-v1'"
-    assert f"--reuse left out {said} run(s) of other missions" in log.getvalue()
+    assert f"--reuse left out runs of other missions ({said};" in log.getvalue()
     records = parse_runs((tmp_path / "b" / "runs.jsonl").read_bytes()).records
     assert all(r["behaviour"] == MISSION_BEHAVIOUR and "reused_from" not in r for r in records.values())
     # a rerun into the old folder would add this code's missions to another code's: refused, unchanged

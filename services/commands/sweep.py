@@ -343,9 +343,11 @@ def run_sweep(
     done_ids = state.done_ids()
     todo = [r for r in runs if r.run_id not in done_ids]
     borrowed, left_out = _done_elsewhere(todo, reuse)
-    if left_out and stream is not None:
-        stream.write(f"sweep {exp.name}: --reuse left out {_labels(left_out)} run(s) of other missions "
-                     f"(this code flies {MISSION_BEHAVIOUR!r}); they run here\n")
+    if left_out:  # not progress: said with --quiet too
+        (stream or sys.stderr).write(
+            f"sweep {exp.name}: --reuse left out runs of other missions ({_labels(left_out)}; "
+            f"this code flies {MISSION_BEHAVIOUR!r}); they run here\n"
+        )
     writer = _RunsWriter(runs_path, state.valid_bytes)
     for record in borrowed:
         writer.append(record)
