@@ -18,6 +18,7 @@ def read_only(array: np.ndarray) -> np.ndarray:
 
 EIGHT_CONNECTED = read_only(np.ones((3, 3), dtype=bool))  # ndimage.label's structure: 8-neighbours
 
+
 def nonzero_rc(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(rows, cols) of the true cells of a 2-D mask, row-major, as ``np.nonzero(mask)``."""
     w = mask.shape[1]

@@ -62,7 +62,6 @@ if TYPE_CHECKING:
 __all__ = ["GreedyConfig", "GreedyStrategy", "MadpStrategy", "PartitionArea"]
 
 
-
 # --------------------------------------------------------------------------- Greedy
 @dataclass(frozen=True)
 class GreedyConfig:

@@ -44,7 +44,6 @@ if TYPE_CHECKING:
 __all__ = ["CbdbChoice", "CbdbConfig", "CbdbStrategy", "blockages"]
 
 
-
 @dataclass(frozen=True)
 class CbdbConfig:
     r_block_m: float = 1.5  # blockage disc radius around each visible person, metres

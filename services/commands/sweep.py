@@ -33,6 +33,7 @@ import signal
 import sys
 import time
 import traceback
+from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -250,11 +251,8 @@ def behaviour_of(record: dict) -> str:
 
 def _other_behaviour(records: dict[str, dict]) -> dict[str, int]:
     """label -> how many finished runs (status ok) of ``records`` another code's missions made."""
-    out: dict[str, int] = {}
-    for rec in records.values():
-        if rec.get("status") == "ok" and rec.get("behaviour") != MISSION_BEHAVIOUR:
-            out[behaviour_of(rec)] = out.get(behaviour_of(rec), 0) + 1
-    return out
+    return dict(Counter(behaviour_of(rec) for rec in records.values()
+                        if rec.get("status") == "ok" and rec.get("behaviour") != MISSION_BEHAVIOUR))
 
 
 def _labels(counts: dict[str, int]) -> str:
@@ -268,7 +266,7 @@ def _done_elsewhere(todo: Sequence[RunSpec], folders: Sequence[Path]) -> tuple[l
     came from (``reused_from``); and label -> how many were left out for another behaviour."""
     want = {spec.run_id: spec for spec in todo}
     out: list[dict] = []
-    left: dict[str, int] = {}
+    left: Counter[str] = Counter()
     for folder in folders:
         path = Path(folder) / RUNS_FILE
         try:
@@ -284,10 +282,10 @@ def _done_elsewhere(todo: Sequence[RunSpec], folders: Sequence[Path]) -> tuple[l
                 continue
             if rec.get("behaviour") != MISSION_BEHAVIOUR:  # the same config, another code's mission
                 want[rid] = spec
-                left[behaviour_of(rec)] = left.get(behaviour_of(rec), 0) + 1
+                left[behaviour_of(rec)] += 1
                 continue
             out.append({**rec, "params": dict(spec.params), "seed": spec.seed, "reused_from": str(folder)})
-    return out, left
+    return out, dict(left)
 
 
 # -- the sweep ------------------------------------------------------------------------------------
@@ -316,6 +314,15 @@ def run_sweep(
         raise ConfigError(f"--max-runs must be at least 1, got {max_runs}")
     runs = expand_runs(exp, limit=max_runs)  # lazily: --max-runs 1 of a huge grid expands one
     _check_registries(runs, exp.source)
+    runs_path = out / RUNS_FILE
+    state = parse_runs(runs_path.read_bytes() if runs_path.exists() else b"")
+    other = _other_behaviour(state.records)
+    if other:  # before any cluster is reached: nothing to clean up
+        raise ConfigError(
+            f"{runs_path} holds runs of other missions than this code's ({_labels(other)}; this code "
+            f"flies {MISSION_BEHAVIOUR!r}, common/mission/behaviour.py): give a new --out; "
+            f"tools/rekey_runs.py carries runs over once re-runs show the missions are the same"
+        )
     client = _dask_client(scheduler) if executor == "dask" else None
     code = code_fingerprint() if client is not None else None
     levels = _mute_dask_client_logs() if client is not None else {}
@@ -328,18 +335,6 @@ def run_sweep(
             client.close()
         _restore_levels(levels)
         raise
-    runs_path = out / RUNS_FILE
-    state = parse_runs(runs_path.read_bytes() if runs_path.exists() else b"")
-    other = _other_behaviour(state.records)
-    if other:
-        if client is not None:
-            client.close()
-        _restore_levels(levels)
-        raise ConfigError(
-            f"{runs_path} holds runs of other missions than this code's ({_labels(other)}; this code "
-            f"flies {MISSION_BEHAVIOUR!r}, common/mission/behaviour.py): give a new --out; "
-            f"tools/rekey_runs.py carries runs over once re-runs show the missions are the same"
-        )
     done_ids = state.done_ids()
     todo = [r for r in runs if r.run_id not in done_ids]
     borrowed, left_out = _done_elsewhere(todo, reuse)
