@@ -21,6 +21,7 @@ from common.errors import ConfigError
 from common.experiments.grid import PLOT_METRICS, Experiment, expand_runs, load_experiment, parse_experiment
 from common.experiments.results import (
     collect_groups,
+    describe_outcome,
     evaluate_finding,
     flatten,
     format_csv,
@@ -247,7 +248,19 @@ def test_findings_known_answers() -> None:
     assert check(op=">", tolerance=0.1, stat="mean").status == "fails"
     assert check(metric="collided", stat="rate", op="<").status == "holds"  # 1/3 < 2/3
     assert check(op="==", rhs=0.58).status == "holds"
-    assert check(op="<=", factor=0.9).status == "fails"  # 0.58 <= 0.54
+    halved = check(op="<=", factor=0.9)  # 0.58 <= 0.9 × 0.6 = 0.54
+    assert halved.status == "fails" and halved.rhs == pytest.approx(0.6)
+    assert halved.bound == pytest.approx(0.54)
+    spec = {"metric": "monitored_ratio", "stat": "median", "lhs": {"strategy": "mada"}, "op": "<=",
+            "rhs": {"strategy": "greedy"}}
+    with_factor, without = (
+        parse_experiment({"name": "s", "seeds": [0], "grid": {"strategy": ["greedy", "mada"]},
+                          "findings": [{"text": "t", "check": spec | kw}]}).findings[0].check
+        for kw in ({"factor": 0.9}, {}))
+    assert describe_outcome(with_factor, halved) == (  # each side its own figure, then the bound
+        "median monitored_ratio: strategy=mada 58 % (n=3) <= 0.9 × strategy=greedy 60 % (n=3) = 54 %")
+    assert describe_outcome(without, out) == (
+        "median monitored_ratio: strategy=mada 58 % (n=3) <= strategy=greedy 60 % (n=3)")
     assert check(lhs={"strategy": ["greedy", "mada"]}, stat="max", op="==", rhs=0.9).status == "holds"
     records.pop(runs[0].run_id), records.pop(runs[1].run_id), records.pop(runs[2].run_id)
     assert check().status == "n/a"

@@ -281,9 +281,10 @@ def _index(values: Sequence[Any], value: Any) -> int:
 class FindingOutcome:
     status: str  # "holds" | "fails" | "n/a" (a side has no finished run)
     lhs: float | None  # the statistic on the left side (metric unit)
-    rhs: float | None  # the right side, factor applied
+    rhs: float | None  # the statistic on the right side (or the constant), before the factor
     n_lhs: int  # runs on the left
     n_rhs: int  # runs on the right (0 for a constant)
+    bound: float | None = None  # what lhs is compared with: rhs × the check's factor
 
 
 def evaluate_finding(
@@ -304,16 +305,16 @@ def evaluate_finding(
         rhs, n_rhs = float(check.rhs), 0
     if lhs is None or rhs is None:
         return FindingOutcome("n/a", lhs, rhs, n_lhs, n_rhs)
-    rhs *= check.factor
+    bound = rhs * check.factor
     tol = check.tolerance
     holds = {
-        ">=": lhs >= rhs - tol,
-        ">": lhs > rhs + tol,
-        "<=": lhs <= rhs + tol,
-        "<": lhs < rhs - tol,
-        "==": abs(lhs - rhs) <= tol,
+        ">=": lhs >= bound - tol,
+        ">": lhs > bound + tol,
+        "<=": lhs <= bound + tol,
+        "<": lhs < bound - tol,
+        "==": abs(lhs - bound) <= tol,
     }[check.op]
-    return FindingOutcome("holds" if holds else "fails", lhs, rhs, n_lhs, n_rhs)
+    return FindingOutcome("holds" if holds else "fails", lhs, rhs, n_lhs, n_rhs, bound)
 
 
 def _describe_selector(selector: Mapping[str, tuple] | float) -> str:
@@ -337,12 +338,18 @@ OUTCOME_MARKS = MappingProxyType({"holds": "yes", "fails": "**no**", "n/a": "n/a
 
 
 def describe_outcome(c: FindingCheck, out: FindingOutcome) -> str:
-    """The check with our figures: `median monitored_ratio: strategy=mada 85 % (n=80) == ...`."""
+    """The check with our figures: `median monitored_ratio: strategy=mada 85 % (n=80) >= ...`.
+
+    Each side shows its own statistic; with a factor, the value compared follows after `=`:
+    `rate collided: a 10 % (n=20) <= 0.5 × b 30 % (n=20) = 15 %`.
+    """
     factor = f"{c.factor:g} × " if c.factor != 1.0 else ""
+    rhs = (f"{_describe_selector(c.rhs)} {_fmt_metric(c.metric, out.rhs)} (n={out.n_rhs})"
+           if isinstance(c.rhs, Mapping) else _describe_selector(c.rhs))
+    bound = f" = {_fmt_metric(c.metric, out.bound)}" if c.factor != 1.0 and out.bound is not None else ""
     return (
         f"{c.stat} {c.metric}: {_describe_selector(c.lhs)} {_fmt_metric(c.metric, out.lhs)} "
-        f"(n={out.n_lhs}) {c.op} {factor}{_describe_selector(c.rhs)}"
-        + (f" {_fmt_metric(c.metric, out.rhs)} (n={out.n_rhs})" if isinstance(c.rhs, Mapping) else "")
+        f"(n={out.n_lhs}) {c.op} {factor}{rhs}{bound}"
         + (f", tolerance {_fmt_metric(c.metric, c.tolerance)}" if c.tolerance else "")
     )
 
