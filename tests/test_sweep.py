@@ -298,6 +298,14 @@ def test_sweep_figure_writes_a_png(tmp_path: Path) -> None:
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_the_legend_counts_the_missions_of_one_box() -> None:
+    from services.viz.sweep_plots import _mission_counts
+
+    assert _mission_counts([20, 20], 0) == "20 missions per box, 40 in all"
+    assert _mission_counts([12, 20, 19], 2) == "12-20 missions per box, 51 in all, 2 failed"
+    assert _mission_counts([7], 0) == "7 missions"
+
+
 def test_sweep_figure_speaks_words_names_every_mark_and_marks_collisions() -> None:
     import matplotlib.pyplot as plt
 
@@ -311,7 +319,8 @@ def test_sweep_figure_speaks_words_names_every_mark_and_marks_collisions() -> No
     fig = build_sweep_figure(groups, title="Fig. 18 (s): missions grouped by people")
     try:
         legend = [t.get_text() for t in fig.legends[0].get_texts()]
-        assert legend[:2] == ["Greedy (6 missions)", "MADA (6 missions)"]
+        # 3 seeds in each of 2 boxes per strategy: the legend counts what one box summarises
+        assert legend[:2] == ["Greedy (3 missions per box, 6 in all)", "MADA (3 missions per box, 6 in all)"]
         assert any(t.startswith("cross: a mission that") for t in legend)
         assert {"line: median", "triangle: mean"} <= set(legend)
         axes = fig.axes

@@ -215,16 +215,16 @@ def build_sweep_figure(
 def _legend(groups: Sequence[GroupValues], box_strategy: Sequence[str | None], palette: Mapping[str, str],
             any_collision: bool) -> list:
     handles: list = []
-    missions: dict[str | None, int] = {}
+    per_box: dict[str | None, list[int]] = {}
     failed: dict[str | None, int] = {}
     for g, s in zip(groups, box_strategy, strict=True):
-        missions[s] = missions.get(s, 0) + g.n_ok
+        per_box.setdefault(s, []).append(g.n_ok)
         failed[s] = failed.get(s, 0) + g.n_failed
-    for s, n in missions.items():
+    for s, counts in per_box.items():
         name = strategy_name(s) if s is not None else "all strategies"
-        extra = f", {failed[s]} failed" if failed[s] else ""
+        label = f"{name} ({_mission_counts(counts, failed[s])})"
         handles.append(Patch(facecolor=palette.get(s, NEUTRAL) if s else NEUTRAL, edgecolor="black",
-                             linewidth=0.6, alpha=0.75, label=f"{name} ({n} missions{extra})"))
+                             linewidth=0.6, alpha=0.75, label=label))
     handles += [
         Patch(facecolor="white", edgecolor="black", linewidth=0.8, label="box: middle half of missions"),
         Line2D([], [], color="black", label="line: median"),
@@ -237,3 +237,13 @@ def _legend(groups: Sequence[GroupValues], box_strategy: Sequence[str | None], p
         handles.append(Line2D([], [], marker="x", linestyle="", color="black",
                               label="cross: a mission that\nended in a collision"))
     return handles
+
+
+def _mission_counts(per_box: Sequence[int], failed: int) -> str:
+    """`20 missions per box` (or `12-20 per box`), with the total when there is more than one box."""
+    low, high = min(per_box), max(per_box)
+    each = f"{low}" if low == high else f"{low}-{high}"
+    text = f"{each} missions per box" if len(per_box) > 1 else f"{high} missions"
+    if len(per_box) > 1:
+        text += f", {sum(per_box)} in all"
+    return text + (f", {failed} failed" if failed else "")
