@@ -249,10 +249,14 @@ def behaviour_of(record: dict) -> str:
     return label if isinstance(label, str) else "no label"
 
 
+def _of_another_code(rec: dict) -> bool:
+    """A finished run (status ok) whose mission another code's behaviour made."""
+    return rec.get("status") == "ok" and rec.get("behaviour") != MISSION_BEHAVIOUR
+
+
 def _other_behaviour(records: dict[str, dict]) -> dict[str, int]:
-    """label -> how many finished runs (status ok) of ``records`` another code's missions made."""
-    return dict(Counter(behaviour_of(rec) for rec in records.values()
-                        if rec.get("status") == "ok" and rec.get("behaviour") != MISSION_BEHAVIOUR))
+    """label -> how many finished runs of ``records`` another code's missions made."""
+    return dict(Counter(behaviour_of(rec) for rec in records.values() if _of_another_code(rec)))
 
 
 def _labels(counts: dict[str, int]) -> str:
@@ -280,7 +284,7 @@ def _done_elsewhere(todo: Sequence[RunSpec], folders: Sequence[Path]) -> tuple[l
             if rec.get("status") != "ok":
                 want[rid] = spec  # failed there: run it here
                 continue
-            if rec.get("behaviour") != MISSION_BEHAVIOUR:  # the same config, another code's mission
+            if _of_another_code(rec):  # the same config, another code's mission
                 want[rid] = spec
                 left[behaviour_of(rec)] += 1
                 continue
