@@ -306,6 +306,15 @@ def test_the_legend_counts_the_missions_of_one_box() -> None:
     assert _mission_counts([7], 0) == "7 missions"
 
 
+def test_group_names_wrap_to_their_share_of_the_panel() -> None:
+    from services.viz.sweep_plots import _tick_texts
+
+    four = ["keep all", "forget empty areas", "forget all", "forget areas in sight"]
+    assert _tick_texts(four) == ["keep all", "forget\nempty areas", "forget all", "forget\nareas in\nsight"]
+    assert _tick_texts(["non-dense", "dense"]) == ["non-dense", "dense"]  # room enough: unchanged
+    assert _tick_texts(["MADA-SFMM\npaper"] * 6) == ["MADA-SFMM\npaper"] * 6  # no word is cut
+
+
 def test_sweep_figure_speaks_words_names_every_mark_and_marks_collisions() -> None:
     import matplotlib.pyplot as plt
 

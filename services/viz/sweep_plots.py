@@ -13,6 +13,7 @@ or a small path reads as "it collided" where that is why.
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -194,9 +195,8 @@ def build_sweep_figure(
                 k = int(hit.sum())
                 dx = np.linspace(-0.25, 0.25, k) * width if k > 1 else np.zeros(1)
                 ax.scatter(x + dx, vals[hit], marker="x", s=14, linewidths=0.9, color="black", zorder=3)
-        longest = max((len(line) for lab in labels for line in texts[lab].split("\n")), default=0)
-        ax.set_xticks(np.arange(len(labels)), [texts[lab] for lab in labels],
-                      rotation=20 if len(keys) == 1 and len(labels) * longest > 40 else 0, fontsize=8.5)
+        ax.set_xticks(np.arange(len(labels)), _tick_texts([texts[lab] for lab in labels]),
+                      fontsize=8.5 if len(labels) <= 4 else 7.5)  # six names fit a panel at 7.5
         ax.set_xlim(-0.6, len(labels) - 0.4)
         ax.set_title(panel_title, fontsize=11)
         ax.set_ylabel(ylabel)
@@ -210,6 +210,13 @@ def build_sweep_figure(
                fontsize=8.5, title="Legend", title_fontsize=9, frameon=False)
     fig.suptitle(title, fontsize=12)
     return fig
+
+
+def _tick_texts(texts: Sequence[str], per_panel_chars: int = 44) -> list[str]:
+    """Group names under the boxes, wrapped onto lines that fit a group's share of the panel width."""
+    width = max(per_panel_chars // max(len(texts), 1), 8)
+    wrap = textwrap.TextWrapper(width, break_long_words=False, break_on_hyphens=False)
+    return ["\n".join(wrap.fill(line) for line in t.split("\n")) for t in texts]
 
 
 def _legend(groups: Sequence[GroupValues], box_strategy: Sequence[str | None], palette: Mapping[str, str],
