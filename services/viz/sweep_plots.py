@@ -249,8 +249,8 @@ def _legend(groups: Sequence[GroupValues], box_strategy: Sequence[str | None], p
 def _mission_counts(per_box: Sequence[int], failed: int) -> str:
     """`20 missions per box` (or `12-20 per box`), with the total when there is more than one box."""
     low, high = min(per_box), max(per_box)
-    each = f"{low}" if low == high else f"{low}-{high}"
-    text = f"{each} missions per box" if len(per_box) > 1 else f"{high} missions"
-    if len(per_box) > 1:
-        text += f", {sum(per_box)} in all"
+    if len(per_box) == 1:
+        text = f"{high} missions"
+    else:
+        text = f"{low if low == high else f'{low}-{high}'} missions per box, {sum(per_box)} in all"
     return text + (f", {failed} failed" if failed else "")
