@@ -247,7 +247,7 @@ def _legend(groups: Sequence[GroupValues], box_strategy: Sequence[str | None], p
 
 
 def _mission_counts(per_box: Sequence[int], failed: int) -> str:
-    """`20 missions per box` (or `12-20 per box`), with the total when there is more than one box."""
+    """`20 missions` for one box; `20 missions per box, 60 in all` (or `12-20 ...`) for several."""
     low, high = min(per_box), max(per_box)
     if len(per_box) == 1:
         text = f"{high} missions"
